@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parent
 # softarm_sim.test.test_x) and registers each missing parent as a namespace module of the
 # *source* folder, which then hides the installed package of the same name. Importing the
 # installed packages first leaves nothing missing to register.
-for _pkg in ('softarm_control', 'softarm_drivers', 'softarm_perception', 'softarm_sim'):
+for _pkg in ('softarm_control', 'softarm_drivers', 'softarm_perception', 'softarm_ros', 'softarm_sim'):
     try:
         __import__(_pkg)
     except ImportError:  # not built yet (make build): the tests that need it will say so

@@ -74,7 +74,7 @@ flock 9   # concurrent `make build` runs wait instead of corrupting build/
 log "colcon build"
 cd "$ROOT"
 colcon --log-base log build --symlink-install \
-    --base-paths src softarm_msgs softarm_perception softarm_control softarm_drivers softarm_sim \
+    --base-paths src softarm_msgs softarm_ros softarm_perception softarm_control softarm_drivers softarm_sim \
     --cmake-args -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF \
     --event-handlers console_cohesion- status- summary+ ${COLCON_ARGS:-} \
     > "$ROOT/log/softarm-colcon.txt" 2>&1 \

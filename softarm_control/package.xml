@@ -9,8 +9,9 @@
 
   <exec_depend>softarm</exec_depend>
   <exec_depend>softarm_msgs</exec_depend>
-  <exec_depend>softarm_drivers</exec_depend>  <!-- its MultiThreadedExecutor (rclpy#1452) -->
+  <exec_depend>softarm_drivers</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>softarm_ros</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

@@ -293,7 +293,7 @@ def run_composed(cfg: GraphConfig, log_dir: Path, stop_event: threading.Event) -
     from rclpy.signals import SignalHandlerOptions
 
     # not rclpy's: its 7.1 MultiThreadedExecutor busy-loops with the GIL held (rclpy#1452)
-    from softarm_drivers.executors import MultiThreadedExecutor
+    from softarm_ros.executors import MultiThreadedExecutor
 
     params_file = cfg.write_params(log_dir)
     children = GraphConfig(cfg.mode, [], cfg.parameters, cfg.use_sim_time)

@@ -40,8 +40,9 @@ Drives the measured curvatures (``arm/state``) to a goal along a realisable traj
   machine a depth of 10 added ~80 ms of delay and made the tip segment ring).
 
 Never blocking: the action's execute callback is a coroutine that awaits its goal's outcome (an
-``rclpy`` future completed by the control loop or the watchdog), so the node runs on a
-``SingleThreadedExecutor`` (``main``) or any other. A lock guards the state for multi-threaded
+``rclpy`` future completed by the control loop or the watchdog), so the node runs on any
+single-threaded executor (``main``: rclpy's EventsExecutor, ``SOFTARM_EXECUTOR=single`` for the
+classic one) or a multi-threaded one. A lock guards the state for multi-threaded
 executors; the control loop runs in a mutually exclusive callback group.
 
 Parameters: see ``config/controller.yaml`` (whose values are the defaults). ``kp``, ``ki`` and
@@ -61,11 +62,12 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from softarm_msgs.action import ShapeTarget
 from softarm_msgs.msg import ArmState, CylinderCommand
+from softarm_ros.executors import events_executor, spin_until_shutdown
 
 from softarm.allocation import AllocationError
 from softarm.arm import ArmSpec
@@ -451,9 +453,9 @@ def main(args=None) -> int:
     node = None
     try:
         node = make_node()
-        executor = SingleThreadedExecutor()
+        executor = events_executor()
         executor.add_node(node)
-        executor.spin()
+        spin_until_shutdown(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -58,7 +58,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 # not rclpy's: its 7.1 MultiThreadedExecutor busy-loops with the GIL held (rclpy#1452)
-from softarm_drivers.executors import MultiThreadedExecutor
+from softarm_ros.executors import MultiThreadedExecutor
 from softarm_msgs.action import MoveToPoint, RotateStage, ShapeTarget
 from softarm_msgs.msg import ArmState
 

@@ -38,6 +38,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from softarm_ros.executors import events_executor, spin_until_shutdown
+
 from softarm_control.bag import BagError, BagWriter, MessageDefinitions, UnknownMessageType, make_qos
 
 DEFAULT_TOPICS: tuple[str, ...] = (
@@ -333,7 +335,9 @@ def main(args=None) -> int:
     rc = 0
     try:
         node = make_node()
-        rclpy.spin(node)
+        executor = events_executor()
+        executor.add_node(node)
+        spin_until_shutdown(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except BagError as exc:

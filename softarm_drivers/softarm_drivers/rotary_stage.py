@@ -34,7 +34,7 @@ from softarm_msgs.msg import StageState
 from std_srvs.srv import Trigger
 
 from softarm.protocols import tic
-from softarm_drivers.executors import MultiThreadedExecutor
+from softarm_ros.executors import MultiThreadedExecutor
 from softarm_drivers.tic_link import TicLink, TicLinkConfig
 
 NODE_NAME = 'rotary_stage'
@@ -368,7 +368,7 @@ def make_node(**node_kwargs) -> RotaryStage:
     """A :class:`RotaryStage` (kwargs to the Node constructor), for composition by bringup.
 
     Its action and service callbacks share a reentrant group: spin it on a multi-threaded
-    executor (:class:`softarm_drivers.executors.MultiThreadedExecutor`: rclpy 7.1's own busy-loops
+    executor (:class:`softarm_ros.executors.MultiThreadedExecutor`: rclpy 7.1's own busy-loops
     while a goal runs and starves this process's serial thread).
     """
     return RotaryStage(**node_kwargs)

@@ -13,7 +13,7 @@ from softarm_msgs.msg import StageState
 from std_srvs.srv import Trigger
 
 from softarm.protocols import tic
-from softarm_drivers.executors import MultiThreadedExecutor
+from softarm_ros.executors import MultiThreadedExecutor
 from softarm_drivers.rotary_stage import make_node
 from softarm_sim.tic_emulator import TicEmulator
 

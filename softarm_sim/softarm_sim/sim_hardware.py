@@ -76,12 +76,13 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.clock import Clock, ClockType
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from softarm_msgs.action import RotateStage
+from softarm_ros.executors import events_executor
 from softarm_msgs.msg import ArmState, CylinderCommand, CylinderState, SegmentEndpoints, StageState
 from std_srvs.srv import Trigger
 
@@ -660,7 +661,8 @@ class SimHardware(LifecycleNode):
 def make_node(**node_kwargs) -> SimHardware:
     """A :class:`SimHardware` (kwargs to the Node constructor), for composition by bringup.
 
-    All callbacks are short and non-blocking; a ``SingleThreadedExecutor`` is enough.
+    All callbacks are short and non-blocking; a single-threaded executor is enough (``main``
+    uses rclpy's EventsExecutor, :func:`softarm_ros.executors.events_executor`).
     """
     return SimHardware(**node_kwargs)
 
@@ -671,7 +673,7 @@ def main(args=None) -> int:
     rc = 0
     try:
         node = make_node()
-        executor = SingleThreadedExecutor()
+        executor = events_executor()
         executor.add_node(node)
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.5)

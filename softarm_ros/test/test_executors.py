@@ -1,4 +1,5 @@
-"""softarm_drivers.executors: a task waiting for a worker is handed to the pool once, not re-spun."""
+"""softarm_ros.executors: a task waiting for a worker is handed to the pool once, not re-spun;
+the events executor fires timers without a busy loop and ends at shutdown."""
 from __future__ import annotations
 
 import threading
@@ -9,7 +10,9 @@ import pytest
 import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
 
-from softarm_drivers.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
+
+from softarm_ros.executors import MultiThreadedExecutor, events_executor, spin_until_shutdown
 
 
 def test_a_task_waiting_for_a_worker_is_submitted_once(rclpy_context):
@@ -70,3 +73,40 @@ def test_shutdown_ends_the_pool_threads(rclpy_context, n):
     while [t for t in threading.enumerate() if t not in before and t.is_alive()]:
         assert time.monotonic() < t_end, 'pool threads still running after shutdown'
         time.sleep(0.01)
+
+
+def test_events_executor_fires_timers_idles_and_ends_at_shutdown(rclpy_context):
+    """The loop `spin_until_shutdown` runs, not EventsExecutor.spin() (which busy-waits at ~50 %
+    of a core and never fires a timer in the Jazzy wheels)."""
+    node = rclpy.create_node('ticker', context=rclpy_context)
+    ticks = []
+    node.create_timer(0.01, lambda: ticks.append(time.monotonic()))
+    ex = events_executor(context=rclpy_context)
+    ex.add_node(node)
+    cpu = {}
+
+    def run():
+        c0 = time.thread_time()
+        spin_until_shutdown(ex, rclpy_context, period=0.05)
+        cpu['s'] = time.thread_time() - c0
+
+    th = threading.Thread(target=run, daemon=True)
+    t0 = time.monotonic()
+    th.start()
+    time.sleep(1.0)
+    rclpy_context.try_shutdown()
+    th.join(2.0)
+    try:
+        assert not th.is_alive(), 'spin_until_shutdown did not end at shutdown'
+        assert len(ticks) >= 50, f'{len(ticks)} ticks of a 100 Hz timer in 1 s'
+        # 100 callbacks cost a few ms; a busy wait would cost ~0.5 s of this thread's CPU
+        assert cpu['s'] < 0.25 * (time.monotonic() - t0), cpu
+    finally:
+        node.destroy_node()
+
+
+def test_softarm_executor_single_selects_the_classic_executor(rclpy_context, monkeypatch):
+    monkeypatch.setenv('SOFTARM_EXECUTOR', 'single')
+    assert isinstance(events_executor(context=rclpy_context), SingleThreadedExecutor)
+    monkeypatch.setenv('SOFTARM_EXECUTOR', 'events')
+    assert not isinstance(events_executor(context=rclpy_context), SingleThreadedExecutor)

@@ -69,3 +69,39 @@ class MultiThreadedExecutor(executors.MultiThreadedExecutor):
             self._queued.discard(handler)
             self._started.notify_all()
         handler()
+
+
+def events_executor(*, context=None):
+    """rclpy's C++ ``EventsExecutor`` (``rclpy.experimental``) for a single-threaded node.
+
+    It dispatches each ready entity from an event queue instead of rebuilding a wait set of
+    every subscription, timer and action for every callback, as ``SingleThreadedExecutor``
+    does: at 120-600 messages per second that rebuilding was most of a node's CPU (measured in
+    bench_perception and the kinematic experiment). ``SOFTARM_EXECUTOR=single`` selects the
+    classic ``SingleThreadedExecutor`` (also the fallback where rclpy has no EventsExecutor).
+    Spin it with :func:`spin_until_shutdown`, never with its own ``spin()``.
+    """
+    import os
+
+    if os.environ.get('SOFTARM_EXECUTOR', 'events') != 'single':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor(context=context)
+    return executors.SingleThreadedExecutor(context=context)
+
+
+def spin_until_shutdown(executor, context, period: float = 0.1) -> None:
+    """Run ``executor`` until ``context`` shuts down, one ``spin_once(period)`` at a time.
+
+    The Jazzy wheels' ``EventsExecutor.spin()`` busy-waits at ~50 % of a core and never fires
+    a timer (measured: 0 of 30 callbacks of a 10 Hz timer in 3 s), while a ``spin_once`` loop
+    fires all 30 at ~0.2 % CPU; a shutdown is noticed within ``period``.
+    """
+    try:
+        while context.ok():
+            executor.spin_once(timeout_sec=period)
+    except executors.ExternalShutdownException:
+        pass
