@@ -38,7 +38,9 @@ def _scene(tmp_path: Path) -> Path:
 def _params(tmp_path: Path) -> Path:
     params = {
         '/**': {'ros__parameters': {'use_sim_time': True, 'autostart': True}},
-        'sim_hardware': {'ros__parameters': {'scene': str(_scene(tmp_path))}},
+        # lockstep: the kinematic scene runs as fast as it can, and a free-running simulator
+        # outruns the estimator and the loop (the controller then refuses goals as stale)
+        'sim_hardware': {'ros__parameters': {'scene': str(_scene(tmp_path)), 'lockstep': True}},
         'positioner': {'ros__parameters': {'tolerance': 0.002}},
     }
     path = tmp_path / 'params.yaml'

@@ -34,13 +34,13 @@ import numpy as np
 import rclpy
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
 
 from softarm_msgs.action import ShapeTarget
 from softarm_msgs.msg import ArmState
+from softarm_ros.executors import events_executor
 
 
 class TaskResult(enum.Enum):
@@ -114,7 +114,7 @@ class SoftArmCommander(Node):
             e.g. ``use_sim_time``).
         """
         super().__init__(node_name, namespace=namespace, **node_kwargs)
-        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor = events_executor(context=self.context)
         self._executor.add_node(self)
         self._spinning = threading.Lock()
         self._in_callback = threading.local()
