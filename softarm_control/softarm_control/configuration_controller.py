@@ -7,8 +7,8 @@ Drives the measured curvatures (``arm/state``) to a goal along a realisable traj
   ``active`` of the wrong length, negative limits) or one that arrives while there is no valid
   measurement is then **aborted at once with the reason** in ``result.message`` and leaves any
   running goal untouched. (A rejection could not tell the client why.)
-* **generateTraj**: from the latest measured κ (or, when preempting, from the current
-  reference) to the goal with κ̇_max / κ̈_max (the goal's or the defaults),
+* **generateTraj**: from the latest measured κ at rest (or, when preempting, from the current
+  reference's κ and κ̇) to the goal with κ̇_max / κ̈_max (the goal's or the defaults),
   :func:`softarm.trajectory.generate_traj`.
 * **driveSegments**: on every valid ``arm/state`` (``control_mode: on_state``, the paper's "when a
   new measurement is available") or on a timer (``fixed_rate``): κ_target(t) from the
@@ -22,7 +22,10 @@ Drives the measured curvatures (``arm/state``) to a goal along a realisable traj
   motion-capture noise on the short tip segment is of the order of the tolerance); abort on ``goal_timeout`` after t_f. After success the loop keeps
   regulating at the goal (the shape is held closed-loop) until the next goal.
 * **Preemption**: a new valid goal aborts the running one ("preempted") and starts from the
-  current reference, the PI continuing without a bump. **Cancel**: the goal ends canceled and
+  current reference's position *and velocity* (the paper plans every goal from rest; a stream
+  of goals, as in sine tracking, would then stop the reference at every goal and creep), the
+  PI continuing without a bump. A new goal with a lower κ̇_max than the reference's speed
+  brakes at its κ̈_max down to it (:mod:`softarm.trajectory`). **Cancel**: the goal ends canceled and
   the cylinders hold their current targets (open loop) until a new goal.
 * **Stale measurements**: no valid ``arm/state`` for ``stale_timeout`` → the cylinders hold their
   targets, the goal is aborted with the reason; control resumes only with a new goal.
@@ -410,7 +413,8 @@ class ConfigurationController(Node):
         self._goal = goal
         self.get_logger().info(
             f'goal accepted: kappa_f {np.round(g.curvature, 3).tolist()} active {g.active.tolist()} '
-            f'from {np.round(traj.k0, 3).tolist()}, t_f {traj.duration:.2f} s')
+            f'from {np.round(traj.k0, 3).tolist()} at {np.round(traj.v0, 3).tolist()} 1/(m s), '
+            f't_f {traj.duration:.2f} s')
         return goal
 
     async def _execute(self, handle) -> ShapeTarget.Result:

@@ -274,7 +274,7 @@ class ShapeController:
     targets. Passive segments get the neutral position.
 
     Starting a goal while one runs (or is being regulated) continues from the current reference
-    with the PI's output unchanged (bumpless preemption); after :meth:`hold` (cancel, abort,
+    (position and velocity) with the PI's output unchanged (bumpless preemption); after :meth:`hold` (cancel, abort,
     stale data) a new goal starts from the measured shape and the PI from the held command.
 
     :param spec: the arm.
@@ -347,6 +347,11 @@ class ShapeController:
               tolerance: float, now: float, measured: ArrayLike) -> TrapezoidalTrajectory:
         """generateTraj: plan from the current reference (running) or ``measured`` (otherwise).
 
+        Preempting a running goal, each segment active in both starts from the old reference's
+        position *and velocity* (``generate_traj(..., kdot0=...)``), so the reference stays
+        smooth and a stream of goals (sine tracking) never stops it in between; the others
+        start at rest from ``measured``.
+
         :param curvature: (N,) goal κ_f, 1/m (checked by the caller against the arm's limits).
         :param active: (N,) bool. :param max_velocity: κ̇_max > 0. :param max_acceleration: κ̈_max > 0.
         :param tolerance: success tolerance, 1/m. :param now: time, s. :param measured: (N,) κ_meas.
@@ -360,12 +365,14 @@ class ShapeController:
         if self.running and old is not None:
             old_ref = np.where(old.active, old.traj.position(now - old.t0), meas)
             start = np.where(old.active & act, old_ref, meas)
+            kdot0 = np.where(old.active & act, old.traj.velocity(now - old.t0), 0.0)
             u_now = np.where(act & old.active, self._u_last, 0.0)
         else:
             start = meas.copy()
+            kdot0 = np.zeros(n)
             u_now = np.where(act, self._u_last, 0.0) if self._positions is not None else np.zeros(n)
             self._last_step = None
-        traj = generate_traj(start, np.where(act, kf, start), max_velocity, max_acceleration)
+        traj = generate_traj(start, np.where(act, kf, start), max_velocity, max_acceleration, kdot0)
         self.pi.reset(output=u_now, error=np.where(act, start - meas, 0.0), feedforward=self._ff(start, act))
         self._goal = _LoopGoal(kf, act, float(tolerance), traj, float(now))
         self._holding = False
