@@ -4,7 +4,7 @@
 
     softarm_experiment s_shape [--trials N] [--seed K] [--scene NAME|FILE] [--out DIR] [--attach]
     softarm_experiment c_shape ...
-    softarm_experiment sine_tracking ...
+    softarm_experiment sine_tracking ... [--duration S] [--conditions exp1_w0.63,...]
     softarm_experiment report BAGDIR [--out DIR]
 
 An experiment brings up the simulated graph by itself (``softarm_control.bringup.launch_graph``)
@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from softarm_control.experiments import EXPERIMENTS, ExperimentError, ExperimentSpec, make_spec
+from softarm_control.experiments import EXPERIMENTS, ExperimentError, ExperimentSpec, make_spec, sine_labels
 
 EVENTS = 'experiment/events'
 RETURN_VELOCITY = 15.0
@@ -182,6 +182,10 @@ class RunOptions:
     ready_timeout: float = 90.0
     """s of wall time to wait for the graph."""
     progress: bool = True
+    duration: float | None = None
+    """sine_tracking: s each condition lasts (None = the paper-like durations of ``make_spec``)."""
+    conditions: tuple[str, ...] | None = None
+    """sine_tracking: the conditions to run (None = all six)."""
 
 
 class RecorderProcess:
@@ -369,28 +373,33 @@ class _Runner:
         return ok
 
     def sine_trial(self, index: int, cond, status) -> bool:
-        """Stream the sine reference as a sequence of ``arm/shape`` goals (every ``1/rate`` s)."""
+        """Stream the sine reference as a sequence of ``arm/shape`` goals (every ``period`` s).
+
+        Each goal preempts the previous one and the controller plans it from the running
+        reference's position *and velocity*, so the limits can come from the sine itself:
+        κ̇_max = 1.5 × its peak slope + 0.5, κ̈_max = 1.5 × its peak κ̈ + 1 (1/m, s). A goal is a
+        place to stop: aimed at the sine one period ahead, every plan would brake early and
+        the reference lag by the stopping distance κ̇²/(2 κ̈_max) (at most A/3 here). So
+        each goal is the sine one period ahead plus its stopping distance there: the plan to
+        stop at it runs along the sine until the next goal replaces it.
+        """
         status(f'tracking {cond.label}')
         n = 4
         self.event('trial_start', trial=index, label=cond.label, goal=cond.goal_at(0.0, n),
                    active=cond.active(n), condition=cond.__dict__)
         t0 = self.now()
         period = 0.1
-        # Each goal is a rest-to-rest trapezoid (generateTraj) from the current reference, and
-        # the next goal preempts it after `period`: limits near the sine's own slope and
-        # curvature never let the reference get up to speed (it crept at ~amax * period / 2,
-        # 0.3 1/(m s), RMS error 4.7 1/m). A hop of at most slope * period must fit in one
-        # period from rest: amax >= 4 slope / period, vmax >= 2 slope (with 50 % margin).
-        ramp_rate = cond.offset_final / cond.offset_ramp if cond.offset_ramp > 0 else 0.0
-        slope = cond.amplitude * cond.omega + ramp_rate
-        vmax = 1.5 * 2.0 * slope + 1.0
-        amax = 1.5 * 4.0 * slope / period + 2.0
+        vmax = 1.5 * cond.peak_rate + 0.5
+        amax = 1.5 * cond.peak_acceleration + 1.0
         ok, why = True, 'tracked'
         next_t = t0
         while self.now() - t0 < cond.duration:
             self.arm.wait_until(lambda: self.now() >= next_t, timeout=30.0)
             ahead = self.now() - t0 + period
-            if not self.arm.shape(cond.goal_at(ahead, n), cond.active(n), max_velocity=vmax,
+            goal = cond.goal_at(ahead, n)
+            rate = float(cond.rate(ahead))
+            goal[cond.segment] += rate * abs(rate) / (2.0 * amax)
+            if not self.arm.shape(goal, cond.active(n), max_velocity=vmax,
                                   max_acceleration=amax, timeout=5.0):
                 ok, why = False, f'goal refused at t = {ahead:.1f} s: {self.arm.task_message()}'
                 break
@@ -425,7 +434,7 @@ def run_experiment(opts: RunOptions) -> int:
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
 
-    spec = make_spec(opts.name, opts.trials)
+    spec = make_spec(opts.name, opts.trials, opts.duration, opts.conditions)
     wall0 = time.monotonic()
     context = Context()
     # Python's own SIGINT handling (KeyboardInterrupt) lets us stop cleanly and keep the bag.
@@ -576,6 +585,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulator speed, sim s per wall s (0 = as fast as possible; default: the scene's)")
     p.add_argument('--trial-timeout', type=float, default=60.0, help='s a goal may take (default 60)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument('--duration', type=float, default=None, metavar='S',
+                   help='sine_tracking: s per condition (> 0; default: one period of the wave, at '
+                        'least 20 s, plus the offset ramp for Experiment 3)')
+    p.add_argument('--conditions', default=None, metavar='LABELS',
+                   help='sine_tracking: comma-separated conditions to run (default: all of '
+                        + ', '.join(sine_labels()) + ')')
     return p
 
 
@@ -614,7 +629,9 @@ def main(args: list[str] | None = None) -> int:
                              'or "report BAGDIR"')
         if opts.name == 'positioning':
             return _positioning(opts)
-        make_spec(opts.name, opts.trials)  # validates --trials
+        conditions = None if opts.conditions is None else \
+            tuple(c.strip() for c in opts.conditions.split(',') if c.strip())
+        make_spec(opts.name, opts.trials, opts.duration, conditions)  # validates the options
         scene = opts.scene or ('sine_tracking' if opts.name == 'sine_tracking' else 'hanging')
         if not opts.attach:
             scene = check_scene(scene)
@@ -624,7 +641,8 @@ def main(args: list[str] | None = None) -> int:
         return 2
     return run_experiment(RunOptions(opts.name, opts.trials, opts.seed, scene, out, opts.attach,
                                      real_time_factor=opts.real_time_factor,
-                                     trial_timeout=opts.trial_timeout, progress=not opts.no_progress))
+                                     trial_timeout=opts.trial_timeout, progress=not opts.no_progress,
+                                     duration=opts.duration, conditions=conditions))
 
 
 def _positioning(opts) -> int:

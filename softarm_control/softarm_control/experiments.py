@@ -7,6 +7,7 @@ a report from a recorded bag needs nothing but the bag.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from typing import Any
@@ -77,6 +78,24 @@ class SineCondition:
             offset = np.full_like(t, self.offset_final)
         return offset + self.amplitude * np.sin(self.omega * t)
 
+    def rate(self, t: np.ndarray | float) -> np.ndarray:
+        """κ̇_ref at times ``t``, 1/(m s) (the offset ramp's slope while it ramps)."""
+        t = np.asarray(t, dtype=float)
+        ramping = (t >= 0.0) & (t < self.offset_ramp) if self.offset_ramp > 0 else np.zeros_like(t, dtype=bool)
+        ramp = np.where(ramping, self.offset_final / self.offset_ramp if self.offset_ramp > 0 else 0.0, 0.0)
+        return ramp + self.amplitude * self.omega * np.cos(self.omega * t)
+
+    @property
+    def peak_rate(self) -> float:
+        """Bound on |κ̇_ref|, 1/(m s): the wave's peak slope plus the offset ramp's."""
+        ramp = abs(self.offset_final) / self.offset_ramp if self.offset_ramp > 0 else 0.0
+        return abs(self.amplitude * self.omega) + ramp
+
+    @property
+    def peak_acceleration(self) -> float:
+        """Peak |κ̈_ref| of the wave, 1/(m s²) (the ramp's two corners are velocity steps)."""
+        return abs(self.amplitude) * self.omega ** 2
+
     def goal_at(self, t: float, n_segments: int = N_SEGMENTS) -> list[float]:
         """The full curvature vector to command at ``t``: the tracked segment's κ_ref, 0 elsewhere."""
         g = [0.0] * n_segments
@@ -126,7 +145,13 @@ def _ref(name: str) -> dict[str, Any]:
     return paper_reference()[name]
 
 
-def make_spec(name: str, trials: int | None = None) -> ExperimentSpec:
+def sine_labels() -> list[str]:
+    """The labels of the sine-tracking conditions, in the order they run (``exp1_w0.16``, ...)."""
+    return [c.label for c in make_spec('sine_tracking', 1).sine_conditions]
+
+
+def make_spec(name: str, trials: int | None = None, duration: float | None = None,
+              conditions: Sequence[str] | None = None) -> ExperimentSpec:
     """The spec of a named experiment.
 
     - ``s_shape`` (Fig. 25): κ_f = [5, −10, 20] on segments 2–4, base passive; ``single``
@@ -135,15 +160,26 @@ def make_spec(name: str, trials: int | None = None) -> ExperimentSpec:
       here trials 11 and 12 of a 12-trial run use that goal; ``paired`` allocation, 45° each side.
     - ``sine_tracking`` (Fig. 24): Experiments 1–3 at ω = 0.16 and 0.63 rad/s on the tip
       segment, each condition run ``trials`` times. ASSUMPTION (the paper gives no number):
-      amplitude 7.5 m⁻¹; Experiment 3's offset ramps over one period of the slow wave.
+      amplitude 7.5 m⁻¹; Experiment 3's offset ramps over one period of the slow wave. Each
+      condition lasts one period of its wave but at least 20 s, Experiment 3 one slow period more.
 
     :param trials: number of trials (per condition for ``sine_tracking``); ``None`` = the paper's.
-    :raises ExperimentError: unknown name, ``positioning`` (not here), or ``trials < 1``.
+    :param duration: ``sine_tracking`` only: every condition lasts ``duration`` s instead (e.g. a
+        short run in CI; the reference is the same function of time, so Experiment 3's offset
+        ramp is then cut short). Recorded in ``meta['condition_duration_s']``.
+    :param conditions: ``sine_tracking`` only: run just these conditions (labels as
+        :func:`sine_labels`), in the standard order. Recorded in ``meta['conditions']``.
+    :raises ExperimentError: unknown name, ``positioning`` (not here), ``trials < 1``, a duration
+        that is not a finite number > 0, an unknown condition, either option for a shape experiment.
     """
     if name not in EXPERIMENTS:
         raise ExperimentError(f'unknown experiment {name!r}; choose one of {", ".join(EXPERIMENTS)}')
     if trials is not None and trials < 1:
         raise ExperimentError(f'--trials must be >= 1, got {trials}')
+    if name != 'sine_tracking':
+        for opt, val in (('--duration', duration), ('--conditions', conditions)):
+            if val is not None:
+                raise ExperimentError(f'{opt} applies to sine_tracking only, not to {name}')
     if name == 's_shape':
         ref = _ref('s_shape')
         n = trials or int(ref['trials'])
@@ -163,6 +199,13 @@ def make_spec(name: str, trials: int | None = None) -> ExperimentSpec:
                               shape_trials=tuple(ShapeTrial(g, tuple(PASSIVE_BASE), 'C') for g in goals),
                               snapshot_time=float(ref['snapshot_time_s']))
     if name == 'sine_tracking':
+        if duration is not None:
+            try:
+                duration = float(duration)
+            except (TypeError, ValueError):
+                raise ExperimentError(f'--duration must be a number of seconds > 0, got {duration!r}') from None
+            if not (math.isfinite(duration) and duration > 0.0):
+                raise ExperimentError(f'--duration must be a finite number of seconds > 0, got {duration:g}')
         ref = _ref('sine_tracking')
         n = trials or 1
         conds = []
@@ -176,9 +219,20 @@ def make_spec(name: str, trials: int | None = None) -> ExperimentSpec:
                     offset_ramp=slow_period if exp == 3 else 0.0,
                     prefill_volume=float(ref['prefill_volume_m3']) if exp == 2 else 0.0,
                     segment=N_SEGMENTS - 1,
-                    duration=max(period, 20.0) + (slow_period if exp == 3 else 0.0)))
+                    duration=duration if duration is not None
+                    else max(period, 20.0) + (slow_period if exp == 3 else 0.0)))
+        labels = [c.label for c in conds]
+        if conditions is not None:
+            wanted = list(dict.fromkeys(conditions))
+            unknown = [c for c in wanted if c not in labels]
+            if unknown or not wanted:
+                raise ExperimentError(f'--conditions: unknown condition(s) {", ".join(unknown) or "(none given)"}; '
+                                      f'choose from {", ".join(labels)}')
+            conds = [c for c in conds if c.label in wanted]
         conds = [c for c in conds for _ in range(n)]
         return ExperimentSpec(name, 'sine', {'allocation': 'single', 'plane_angle': 0.0}, n,
-                              sine_conditions=tuple(conds))
+                              sine_conditions=tuple(conds),
+                              meta={'condition_duration_s': duration,
+                                    'conditions': list(dict.fromkeys(c.label for c in conds))})
     raise ExperimentError('positioning is not available yet: it needs the positioner '
                           '(issue #9, softarm_control.positioning_experiment)')

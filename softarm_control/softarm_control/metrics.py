@@ -365,6 +365,8 @@ def summarize(run: Run, wall_time_s: float | None = None) -> dict[str, Any]:
                        or (run.source == 'events' and not any(e.get('event') == 'end' for e in run.events)),
     }
     out.update({k: v for k, v in run.meta.items() if k not in out})
+    if spec is not None:  # options of the experiment (e.g. sine tracking's condition_duration_s)
+        out.update({k: v for k, v in spec.meta.items() if k not in out})
     if run.trials and run.trials[0].active.size:
         out['active_segments'] = [i + 1 for i, a in enumerate(run.trials[0].active) if a]
     if errs:
