@@ -81,6 +81,13 @@ __all__ = ['ConfigurationController', 'ControllerParams', 'make_node', 'main', '
 
 NODE_NAME = 'configuration_controller'
 RUNTIME_PARAMETERS = ('kp', 'ki', 'feedforward')
+RESULT_TIMEOUT = 15.0
+"""s a finished goal's result is kept for a late ``get_result`` (rclpy's default: 900 s).
+
+Every goal kept is in every ``arm/shape/_action/status`` message: sine tracking streams 10
+goals/s, and with 900 s the array grew to ~1900 goals (~55 kB a message, several a goal) by
+the end of a session, which starved the runner (gaps of up to 0.5 s between its goals).
+Clients ask for the result right after the goal is accepted (SoftArmCommander does)."""
 
 
 def _config_path() -> Path:
@@ -194,7 +201,7 @@ class ConfigurationController(Node):
         self._action = ActionServer(self, ShapeTarget, 'arm/shape', self._execute,
                                     goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                     cancel_callback=lambda _handle: CancelResponse.ACCEPT,
-                                    callback_group=self._action_group)
+                                    callback_group=self._action_group, result_timeout=RESULT_TIMEOUT)
         self.add_on_set_parameters_callback(self._validate_runtime_params)
         self.add_post_set_parameters_callback(self._apply_runtime_params)
         self.get_logger().info(

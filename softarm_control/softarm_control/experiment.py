@@ -261,6 +261,7 @@ class _Runner:
         self._rclpy = rclpy
         self.sim_time_s = 0.0
         self._session_t0: float | None = None
+        self._clock_end: float | None = None  # the graph's time when the last session ended
 
     def _recorder_ready(self) -> bool:
         if self._events.get_subscription_count() == 0:
@@ -299,13 +300,17 @@ class _Runner:
         if not ok or not self.recorder.alive():
             raise RuntimeError('the recorder did not subscribe to arm/state and experiment/events '
                                f'(see {self.recorder.log_path})')
-        self.arm.wait_until(lambda: self.now() > 0.0, timeout=10.0)
+        # a new simulated graph's clock restarts at 0; until its first /clock arrives the runner's
+        # still reads the previous session's end (a sine trial was timed from there and stalled)
+        end = None if self.opts.attach else self._clock_end
+        self.arm.wait_until(lambda: 0.0 < self.now() < (math.inf if end is None else end), timeout=10.0)
         self._session_t0 = self.now()
 
     def end_session(self) -> None:
         if self._session_t0 is not None:
             self.sim_time_s += self.now() - self._session_t0
             self._session_t0 = None
+            self._clock_end = self.now()
 
     def _drive(self, goal, active, timeout: float, max_velocity: float = 0.0,
                max_acceleration: float = 0.0) -> tuple[bool, str, dict]:
@@ -384,6 +389,7 @@ class _Runner:
         stop at it runs along the sine until the next goal replaces it.
         """
         status(f'tracking {cond.label}')
+        self.wait_fresh_state()  # also: the clock is the graph's (a state is fresh by it)
         n = 4
         self.event('trial_start', trial=index, label=cond.label, goal=cond.goal_at(0.0, n),
                    active=cond.active(n), condition=cond.__dict__)

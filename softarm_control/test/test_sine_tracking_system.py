@@ -3,8 +3,9 @@
 Real parts: the installed ``softarm_experiment`` starts sim_hardware (``sine_tracking`` scene:
 the hanging arm with bistable channels), state_estimator and configuration_controller as
 processes over DDS, streams the sine as preempting ``arm/shape`` goals, records the bag and
-reports from it. One condition for 10 s (one period of the fast wave) keeps it short; the
-full experiment is ``softarm_experiment sine_tracking`` (bench/results/experiments).
+reports from it. Two conditions for 10 s each (one period of the fast wave; Experiment 2 needs
+its own graph for the pre-fill, so the second session's restarted clock is covered too) keep
+it short; the full experiment is ``softarm_experiment sine_tracking`` (bench/results/experiments).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ import pytest
 from softarm_control.experiment import main as experiment_main
 from softarm_control.experiments import make_spec
 
-CONDITION = 'exp1_w0.63'
+CONDITIONS = ['exp1_w0.63', 'exp2_w0.63']
 DURATION = 10.0
 
 
@@ -33,28 +34,31 @@ def _wave_rms(cond) -> float:
 def test_short_sine_tracking_end_to_end(processes, executable, tmp_path: Path):
     out = tmp_path / 'run'
     proc = processes.start([str(executable('softarm_control', 'softarm_experiment')), 'sine_tracking',
-                            '--conditions', CONDITION, '--duration', str(DURATION), '--seed', '1',
+                            '--conditions', ','.join(CONDITIONS), '--duration', str(DURATION), '--seed', '1',
                             '--out', str(out), '--no-progress'], name='softarm_experiment')
     rc = proc.popen.wait(timeout=150)
     log = proc.output()
     assert rc == 0, log[-4000:]
-    assert f'{CONDITION}: segment 4:' in log, log[-2000:]  # the table
     s = json.loads((out / 'summary.json').read_text())
-    assert s['experiment'] == 'sine_tracking' and s['n_trials'] == 1 and s['n_succeeded'] == 1, s['trials']
-    assert s['condition_duration_s'] == DURATION and s['conditions'] == [CONDITION]
-    tr = s['trials'][0]
-    assert tr['label'] == CONDITION and tr['condition']['duration'] == DURATION
-    assert tr['duration_s'] == pytest.approx(DURATION, abs=1.0)
-    assert tr['samples'] > 20 * DURATION  # arm/state at 50 Hz
-    cond = make_spec('sine_tracking', 1, DURATION, [CONDITION]).sine_conditions[0]
-    still = _wave_rms(cond)  # ~5.3 1/m: the arm not tracking at all
-    rms = s['rms_tracking_error'][CONDITION]
-    assert len(rms) == 4 and all(math.isfinite(r) for r in rms), rms
-    assert tr['rms_tracking_error'] == pytest.approx(rms)
-    # the tracked tip segment: well below the wave's own RMS (2026-12-17: 1.2 1/m, most of it
-    # the bistable channels snapping at the zero crossings); the others are held at 0
-    assert rms[cond.segment] < 0.4 * still, (rms, still)
-    assert max(rms[:cond.segment]) < 0.2 * still, rms
+    n = len(CONDITIONS)
+    assert s['experiment'] == 'sine_tracking' and s['n_trials'] == n and s['n_succeeded'] == n, s['trials']
+    assert s['condition_duration_s'] == DURATION and s['conditions'] == CONDITIONS
+    assert s['sim_time_s'] == pytest.approx(n * DURATION, rel=0.5)  # each session timed on its own clock
+    conds = make_spec('sine_tracking', 1, DURATION, CONDITIONS).sine_conditions
+    for tr, cond in zip(s['trials'], conds):
+        label = cond.label
+        assert f'{label}: segment 4:' in log, log[-2000:]  # the table
+        assert tr['label'] == label and tr['condition']['duration'] == DURATION
+        assert tr['duration_s'] == pytest.approx(DURATION, abs=1.0)
+        assert tr['samples'] > 20 * DURATION  # arm/state at 50 Hz
+        still = _wave_rms(cond)  # ~5.3 1/m: the arm not tracking at all
+        rms = s['rms_tracking_error'][label]
+        assert len(rms) == 4 and all(math.isfinite(r) for r in rms), rms
+        assert tr['rms_tracking_error'] == pytest.approx(rms)
+        # the tracked tip segment: well below the wave's own RMS (2026-12-17: 1.2-1.5 1/m, most
+        # of it the bistable channels snapping at the zero crossings); the others are held at 0
+        assert rms[cond.segment] < 0.4 * still, (label, rms, still)
+        assert max(rms[:cond.segment]) < 0.2 * still, (label, rms)
     # counted, never silent; 2 of 10 runs on a loaded 2-core machine lost 1 of ~6500 (the
     # recorder's own tests cover its loss accounting): not this test's subject
     assert s['recorder']['dropped'] <= 1e-3 * s['recorder']['written'], s['recorder']
