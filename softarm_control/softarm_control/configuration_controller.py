@@ -7,8 +7,8 @@ Drives the measured curvatures (``arm/state``) to a goal along a realisable traj
   ``active`` of the wrong length, negative limits) or one that arrives while there is no valid
   measurement is then **aborted at once with the reason** in ``result.message`` and leaves any
   running goal untouched. (A rejection could not tell the client why.)
-* **generateTraj**: from the latest measured κ (or, when preempting, from the current
-  reference) to the goal with κ̇_max / κ̈_max (the goal's or the defaults),
+* **generateTraj**: from the latest measured κ at rest (or, when preempting, from the current
+  reference's κ and κ̇) to the goal with κ̇_max / κ̈_max (the goal's or the defaults),
   :func:`softarm.trajectory.generate_traj`.
 * **driveSegments**: on every valid ``arm/state`` (``control_mode: on_state``, the paper's "when a
   new measurement is available") or on a timer (``fixed_rate``): κ_target(t) from the
@@ -22,7 +22,10 @@ Drives the measured curvatures (``arm/state``) to a goal along a realisable traj
   motion-capture noise on the short tip segment is of the order of the tolerance); abort on ``goal_timeout`` after t_f. After success the loop keeps
   regulating at the goal (the shape is held closed-loop) until the next goal.
 * **Preemption**: a new valid goal aborts the running one ("preempted") and starts from the
-  current reference, the PI continuing without a bump. **Cancel**: the goal ends canceled and
+  current reference's position *and velocity* (the paper plans every goal from rest; a stream
+  of goals, as in sine tracking, would then stop the reference at every goal and creep), the
+  PI continuing without a bump. A new goal with a lower κ̇_max than the reference's speed
+  brakes at its κ̈_max down to it (:mod:`softarm.trajectory`). **Cancel**: the goal ends canceled and
   the cylinders hold their current targets (open loop) until a new goal.
 * **Stale measurements**: no valid ``arm/state`` for ``stale_timeout`` → the cylinders hold their
   targets, the goal is aborted with the reason; control resumes only with a new goal.
@@ -80,6 +83,13 @@ __all__ = ['ConfigurationController', 'ControllerParams', 'make_node', 'main', '
 
 NODE_NAME = 'configuration_controller'
 RUNTIME_PARAMETERS = ('kp', 'ki', 'feedforward')
+RESULT_TIMEOUT = 15.0
+"""s a finished goal's result is kept for a late ``get_result`` (rclpy's default: 900 s).
+
+Every goal kept is in every ``arm/shape/_action/status`` message: sine tracking streams 10
+goals/s, and with 900 s the array grew to ~1900 goals (~55 kB a message, several a goal) by
+the end of a session, which starved the runner (gaps of up to 0.5 s between its goals).
+Clients ask for the result right after the goal is accepted (SoftArmCommander does)."""
 
 
 def _config_path() -> Path:
@@ -193,7 +203,7 @@ class ConfigurationController(Node):
         self._action = ActionServer(self, ShapeTarget, 'arm/shape', self._execute,
                                     goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                     cancel_callback=lambda _handle: CancelResponse.ACCEPT,
-                                    callback_group=self._action_group)
+                                    callback_group=self._action_group, result_timeout=RESULT_TIMEOUT)
         self.add_on_set_parameters_callback(self._validate_runtime_params)
         self.add_post_set_parameters_callback(self._apply_runtime_params)
         self.get_logger().info(
@@ -412,7 +422,8 @@ class ConfigurationController(Node):
         self._goal = goal
         self.get_logger().info(
             f'goal accepted: kappa_f {np.round(g.curvature, 3).tolist()} active {g.active.tolist()} '
-            f'from {np.round(traj.k0, 3).tolist()}, t_f {traj.duration:.2f} s')
+            f'from {np.round(traj.k0, 3).tolist()} at {np.round(traj.v0, 3).tolist()} 1/(m s), '
+            f't_f {traj.duration:.2f} s')
         return goal
 
     async def _execute(self, handle) -> ShapeTarget.Result:
