@@ -92,7 +92,9 @@ def run_rate(rate: float, duration: float, log_dir: Path) -> dict:
     cmd_port, data_port = _free_port(), _free_port()
     group = f'239.255.{random.randint(100, 200)}.{random.randint(1, 254)}'
     net = ['-p', f'command_port:={cmd_port}', '-p', f'data_port:={data_port}', '-p', f'multicast_group:={group}']
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(102, 160)), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+    # the caller's ROS_DOMAIN_ID when set (a helper's own range), else one above the tests' 1..101
+    domain = os.environ.get('ROS_DOMAIN_ID') or str(random.randint(102, 160))
+    env = dict(os.environ, ROS_DOMAIN_ID=domain, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     specs = {
         'natnet_server': [_exe('softarm_sim', 'natnet_server'), '--ros-args', *net, '-p', f'rate:={rate}',

@@ -45,6 +45,33 @@ def endpoints_to_msg(stamp_ns: int, points: np.ndarray, valid: Iterable[bool], f
     return msg
 
 
+class EndpointsMessage:
+    """One ``SegmentEndpoints`` of N endplates built once and refilled for every frame: the
+    publisher serialises it during ``publish``, so the next frame may overwrite it, and the
+    generated constructors (a ``Point`` per endplate, the header) stay off the per-frame path."""
+
+    def __init__(self, n: int, frame_id: str = 'arm_base') -> None:
+        self.msg = SegmentEndpoints()
+        self.msg.header.frame_id = frame_id
+        self.msg.endpoints = [Point() for _ in range(n)]
+        self._stamp = self.msg.header.stamp
+        self._points = self.msg.endpoints
+
+    def fill(self, stamp_ns: int, points: np.ndarray, valid: np.ndarray, frame_number: int) -> SegmentEndpoints:
+        """The message with (N, 3) ``points`` (m), (N,) ``valid`` and ``stamp_ns`` (ROS time, ns)."""
+        msg = self.msg
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        self._stamp.sec = sec
+        self._stamp.nanosec = nanosec
+        for p, (x, y, z) in zip(self._points, points.tolist()):
+            p.x = x
+            p.y = y
+            p.z = z
+        msg.valid = [bool(v) for v in valid]
+        msg.frame_number = int(frame_number) & 0xFFFFFFFFFFFFFFFF
+        return msg
+
+
 def endpoints_from_msg(msg: SegmentEndpoints) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3) points (m) and (N,) validity of a ``SegmentEndpoints``; a missing ``valid`` entry
     counts as invalid."""

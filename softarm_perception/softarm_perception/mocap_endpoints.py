@@ -42,8 +42,9 @@ from softarm_msgs.msg import SegmentEndpoints
 
 from softarm.protocols import natnet as nn
 
-from softarm_perception.conversions import diagnostic_status, endpoints_to_msg, ns_from_time, sensor_qos
-from softarm_perception.natnet_client import ClientConfig, EndpointMap, NatNetClient
+from softarm_perception.conversions import (EndpointsMessage, diagnostic_status, endpoints_to_msg, ns_from_time,
+                                            sensor_qos)
+from softarm_perception.natnet_client import ClientConfig, EndpointMap, FrameSummary, NatNetClient
 
 NODE_NAME = 'mocap_endpoints'
 
@@ -166,7 +167,9 @@ class MocapEndpoints(LifecycleNode):
         self._pub = self.create_lifecycle_publisher(SegmentEndpoints, 'mocap/endpoints', sensor_qos())
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         if cfg.source == 'natnet':
-            self._client = NatNetClient(cfg.client, self._on_frame, self._on_event, self._on_model)
+            self._out = EndpointsMessage(len(self._map), cfg.frame_id)
+            self._client = NatNetClient(cfg.client, self._on_frame, self._on_event, self._on_model,
+                                        self._map.marker_set_names)
             try:
                 self._client.start()
             except OSError as exc:
@@ -239,7 +242,7 @@ class MocapEndpoints(LifecycleNode):
         if unresolved:
             self.get_logger().warning(f'not in Motive\'s model definitions: {unresolved}')
 
-    def _on_frame(self, frame: nn.FrameOfData, recv_ns: int) -> None:
+    def _on_frame(self, frame: FrameSummary, recv_ns: int) -> None:
         self._last_frame_wall = time.monotonic()
         if not self._active.is_set():
             return
@@ -253,14 +256,17 @@ class MocapEndpoints(LifecycleNode):
         self._publish(base, valid, frame.frame_number, recv_ns - int(latency * 1e9))
 
     def _publish(self, base: np.ndarray, valid, frame_number: int, capture_wall_ns: int) -> None:
-        # ROS time of the capture: now (ROS clock, sim time if used) minus the capture's age.
-        age_ns = time.time_ns() - capture_wall_ns
-        stamp_ns = self.get_clock().now().nanoseconds - age_ns
+        # ROS time of the capture: now (ROS clock, sim time if used) minus the capture's age; on
+        # the system clock (no /clock) ROS time is the wall clock, so the capture's own.
+        clock = self.get_clock()
+        stamp_ns = capture_wall_ns
+        if clock.ros_time_is_active:
+            stamp_ns = clock.now().nanoseconds - (time.time_ns() - capture_wall_ns)
         pub = self._pub
         if pub is None:
             return
         try:
-            pub.publish(endpoints_to_msg(stamp_ns, base, valid, frame_number, self.config.frame_id))
+            pub.publish(self._out.fill(stamp_ns, base, valid, frame_number))
         except RCLError:
             if self.context.ok():
                 raise
