@@ -17,6 +17,14 @@ server, and subscribes ``arm/state``.
   ``cpu_threads_pct`` splits the two nodes' CPU by thread name (Python's main thread, the NatNet
   client thread, Fast DDS's receive/event threads), which says where a node's time goes.
 - ``estimator_executor``: the executor ``state_estimator`` ran on (``SOFTARM_EXECUTOR``).
+- where a frame is lost: ``udp_drops_mocap`` (datagrams the kernel dropped at ``mocap_endpoints``'
+  sockets, ``/proc/net/udp``), ``frames_missed_mocap`` (gaps in the frame numbers its client saw,
+  from its ``/diagnostics``), then ``lost_endpoints`` (no ``mocap/endpoints`` here) and ``lost``.
+- what the tail is made of: ``hop1`` = packet → ``mocap/endpoints`` here, ``hop2`` = that →
+  ``arm/state`` here (both DDS receive stamps of this process); ``tail_hop1_share`` = the part of
+  the latency of the frames above the p99 that is hop 1.
+- ``--rt-priority N`` starts the three processes under ``chrt -f N`` (SCHED_FIFO; root), to tell
+  scheduling delay on a busy machine from the nodes' own cost.
 
     scripts/run.sh python bench/bench_perception.py [--duration 20] [--rates 120 360]
 
@@ -73,16 +81,47 @@ def _cpu_seconds_of(stat: Path) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+def _socket_inodes(pid: int) -> set[str]:
+    out = set()
+    for fd in Path(f'/proc/{pid}/fd').iterdir():
+        try:
+            link = os.readlink(fd)
+        except OSError:
+            continue
+        if link.startswith('socket:['):
+            out.add(link[8:-1])
+    return out
+
+
+def _udp_drops(pid: int) -> int:
+    """Datagrams the kernel dropped at the UDP sockets of a process (last column of /proc/net/udp)."""
+    inodes = _socket_inodes(pid)
+    drops = 0
+    for line in Path('/proc/net/udp').read_text().splitlines()[1:]:
+        f = line.split()
+        if len(f) >= 13 and f[9] in inodes:
+            drops += int(f[12])
+    return drops
+
+
+def _executor(ctx):
+    """The classic executor: rclpy's EventsExecutor (Jazzy) refuses callbacks that take the
+    message info ("SystemError: null argument"), and the DDS receive stamp is in there."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor(context=ctx)
+
+
 def _free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(('127.0.0.1', 0))
         return s.getsockname()[1]
 
 
-def run_rate(rate: float, duration: float, log_dir: Path) -> dict:
+def run_rate(rate: float, duration: float, log_dir: Path, rt_priority: int = 0) -> dict:
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.serialization import deserialize_message
     from softarm_msgs.msg import ArmState, SegmentEndpoints
 
     from softarm_perception.conversions import sensor_qos
@@ -102,10 +141,11 @@ def run_rate(rate: float, duration: float, log_dir: Path) -> dict:
         'mocap_endpoints': [_exe('softarm_perception', 'mocap_endpoints'), '--ros-args', *net],
         'state_estimator': [_exe('softarm_perception', 'state_estimator')],
     }
+    if rt_priority:
+        specs = {k: ['chrt', '-f', str(rt_priority), *v] for k, v in specs.items()}
     procs = {}
+    diag: dict[str, dict[str, str]] = {}      # last /diagnostics values per node
     sent: list[tuple[int, int]] = []          # (stamp_transmit ns, frame number), in order
-    arrivals: list[tuple[int, int, bool]] = []  # (arrival ns, header stamp ns, valid)
-    endpoints: list[tuple[int, int, int]] = []  # (arrival ns, header stamp ns, frame number)
     stop = threading.Event()
 
     sniff = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -135,15 +175,25 @@ def run_rate(rate: float, duration: float, log_dir: Path) -> dict:
     def received(info) -> int:
         return int(info.get('received_timestamp') or 0) or time.time_ns()
 
-    node.create_subscription(
-        ArmState, 'arm/state',
-        lambda m, info: arrivals.append((received(info), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
-                                         m.valid)), 1000)
-    node.create_subscription(
-        SegmentEndpoints, 'mocap/endpoints',
-        lambda m, info: endpoints.append((received(info), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
-                                          m.frame_number)), sensor_qos(1000))
-    ex = SingleThreadedExecutor(context=ctx)
+    # raw (serialized) samples, decoded after the run: this process's own CPU at 360 Hz competes
+    # with the nodes' on two cores (the classic executor took ~45 % of one, deserialising both)
+    raw_states: list[tuple[int, bytes]] = []
+    raw_endpoints: list[tuple[int, bytes]] = []
+    node.create_subscription(ArmState, 'arm/state', lambda m, info: raw_states.append((received(info), m)), 1000,
+                             raw=True)
+    node.create_subscription(SegmentEndpoints, 'mocap/endpoints',
+                             lambda m, info: raw_endpoints.append((received(info), m)), sensor_qos(1000), raw=True)
+    arrivals = raw_states
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    def on_diag(msg) -> None:
+        for st in msg.status:
+            for n in NODES:
+                if st.name.startswith(n):
+                    diag[n] = {kv.key: kv.value for kv in st.values}
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
+    ex = _executor(ctx)
     ex.add_node(node)
     th = threading.Thread(target=sniffer, daemon=True)
     try:
@@ -162,17 +212,23 @@ def run_rate(rate: float, duration: float, log_dir: Path) -> dict:
             ex.spin_once(timeout_sec=0.05)
         w0_ns = time.time_ns()
         cpu0 = {n: _cpu_seconds(p.pid) for n, p in procs.items()}
+        cpu0['bench'] = _cpu_seconds(os.getpid())
+        drops0 = _udp_drops(procs['mocap_endpoints'].pid)
+        missed0 = int(diag.get('mocap_endpoints', {}).get('frames_missed', 0))
         thr0 = {n: _thread_cpu(procs[n].pid) for n in NODES}
         t0 = time.monotonic()
         while time.monotonic() - t0 < duration:
             ex.spin_once(timeout_sec=0.05)
         cpu1 = {n: _cpu_seconds(p.pid) for n, p in procs.items()}
+        cpu1['bench'] = _cpu_seconds(os.getpid())
+        drops1 = _udp_drops(procs['mocap_endpoints'].pid)
         thr1 = {n: _thread_cpu(procs[n].pid) for n in NODES}
         wall = time.monotonic() - t0
         w1_ns = time.time_ns()
-        end_drain = time.monotonic() + 1.0
+        end_drain = time.monotonic() + 1.5           # the states in flight, one more /diagnostics
         while time.monotonic() < end_drain:
             ex.spin_once(timeout_sec=0.05)
+        missed1 = int(diag.get('mocap_endpoints', {}).get('frames_missed', 0))
     finally:
         stop.set()
         for p in procs.values():
@@ -190,6 +246,17 @@ def run_rate(rate: float, duration: float, log_dir: Path) -> dict:
         node.destroy_node()
         ctx.try_shutdown()
 
+    def stamp_ns(m) -> int:
+        return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+    arrivals = []                                  # (arrival ns, header stamp ns, valid)
+    for t, raw in raw_states:
+        m = deserialize_message(raw, ArmState)
+        arrivals.append((t, stamp_ns(m), m.valid))
+    endpoints = []                                 # (arrival ns, header stamp ns, frame number)
+    for t, raw in raw_endpoints:
+        m = deserialize_message(raw, SegmentEndpoints)
+        endpoints.append((t, stamp_ns(m), m.frame_number))
     tx_of = {n: s for s, n in sent}
     frame_of_stamp = {stamp: n for _, stamp, n in endpoints}
     window = [n for s, n in sent if w0_ns <= s <= w1_ns - int(TAIL * 1e9)]
@@ -205,6 +272,14 @@ def run_rate(rate: float, duration: float, log_dir: Path) -> dict:
         invalid += not valid
         lat_st.setdefault(n, arr - tx_of[n])
     lat = np.array([lat_st[n] for n in window if n in lat_st]) * 1e-6
+    both = [n for n in window if n in lat_st and n in lat_ep]
+    hop1 = np.array([lat_ep[n] for n in both]) * 1e-6
+    hop2 = np.array([lat_st[n] - lat_ep[n] for n in both]) * 1e-6
+    tail_share = float('nan')
+    if hop1.size:
+        total = hop1 + hop2
+        top = total > np.percentile(total, 99)
+        tail_share = float(hop1[top].sum() / total[top].sum()) if top.any() else float('nan')
     lat_e = np.array([lat_ep[n] for n in window if n in lat_ep]) * 1e-6
     lost = sum(1 for n in window if n not in lat_st)
     lost_ep = sum(1 for n in window if n not in lat_ep)
@@ -222,11 +297,17 @@ def run_rate(rate: float, duration: float, log_dir: Path) -> dict:
         'unmatched_states': unmatched_states,
         'p50_ms': pct(lat, 50), 'p99_ms': pct(lat, 99), 'max_ms': float(lat.max()) if lat.size else float('nan'),
         'endpoints_p50_ms': pct(lat_e, 50), 'endpoints_p99_ms': pct(lat_e, 99),
+        'hop1_p50_ms': pct(hop1, 50), 'hop1_p99_ms': pct(hop1, 99), 'hop2_p50_ms': pct(hop2, 50),
+        'hop2_p99_ms': pct(hop2, 99), 'tail_hop1_share': tail_share,
+        'over_2ms': int((lat > 2.0).sum()), 'over_5ms': int((lat > 5.0).sum()),
+        'udp_drops_mocap': drops1 - drops0, 'frames_missed_mocap': missed1 - missed0,
         'cpu_mocap_endpoints_pct': 100.0 * (cpu1['mocap_endpoints'] - cpu0['mocap_endpoints']) / wall,
         'cpu_state_estimator_pct': 100.0 * (cpu1['state_estimator'] - cpu0['state_estimator']) / wall,
         'cpu_natnet_server_pct': 100.0 * (cpu1['natnet_server'] - cpu0['natnet_server']) / wall,
+        'cpu_bench_pct': 100.0 * (cpu1['bench'] - cpu0['bench']) / wall,
         'cpu_threads_pct': threads,
         'estimator_executor': os.environ.get('SOFTARM_EXECUTOR', 'events'),
+        'rt_priority': rt_priority,
     }
 
 
@@ -235,13 +316,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--duration', type=float, default=20.0, help='measurement window per rate, s (issue: 120)')
     ap.add_argument('--rates', type=float, nargs='+', default=[120.0, 360.0])
     ap.add_argument('--name', default='perception', help='result name (bench/results/NAME.json)')
+    ap.add_argument('--rt-priority', type=int, default=0, help='run the three processes SCHED_FIFO at this priority')
     a = ap.parse_args(argv)
     log_dir = Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_perception_{os.getpid()}'
     log_dir.mkdir(parents=True, exist_ok=True)
     rows = []
     for r in a.rates:
         load0 = os.getloadavg()[0]
-        row = run_rate(r, a.duration, log_dir)
+        row = run_rate(r, a.duration, log_dir, a.rt_priority)
         row['load_avg_1min'] = round((load0 + os.getloadavg()[0]) / 2, 2)   # other work on the machine
         rows.append(row)
     path = write_result(a.name, {
@@ -251,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         'command': 'scripts/run.sh python bench/bench_perception.py ' + ' '.join(sys.argv[1:] if argv is None else argv),
         'rows': rows})
     print(table(rows, ['rate_hz', 'duration_s', 'frames_sent', 'lost', 'lost_endpoints', 'p50_ms', 'p99_ms', 'max_ms',
-                       'endpoints_p50_ms', 'endpoints_p99_ms',
+                       'endpoints_p50_ms', 'endpoints_p99_ms', 'hop2_p99_ms', 'tail_hop1_share', 'udp_drops_mocap',
                        'cpu_mocap_endpoints_pct', 'cpu_state_estimator_pct', 'cpu_natnet_server_pct', 'load_avg_1min']))
     print(f'-> {path}')
     return 0

@@ -371,7 +371,11 @@ def main(args=None) -> int:
     node = None
     try:
         node = make_node()
-        rclpy.spin(node)     # the hot path runs on the client's own thread, not on the executor
+        # The hot path runs on the client's own thread, not on the executor, which carries only
+        # the diagnostics timer and the services. Not rclpy's EventsExecutor: its spin() (what
+        # rclpy.spin runs) keeps a core busy here (96 % at 360 Hz, bench_perception), and the
+        # NatNet thread then waits for the GIL.
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -44,6 +45,14 @@ from rclpy.qos import qos_profile_sensor_data
 from softarm.protocols import natnet as nn
 
 NODE_NAME = 'natnet_server'
+
+_TX = struct.Struct('<Q')
+
+
+def _tx_from_end(version: tuple[int, int]) -> int:
+    """Bytes from ``stamp_transmit`` to the end of an encoded frame: the stamp itself, the 4.1
+    precision stamps, the params and the end-of-data tag (``encode_frame_payload``'s suffix)."""
+    return 8 + (8 if version >= (4, 1) else 0) + 2 + 4
 
 
 @dataclass(frozen=True)
@@ -269,7 +278,8 @@ class NatNetServer(LifecycleNode):
     def make_frame(self, number: int, t: float, now_ns: int | None = None) -> nn.FrameOfData:
         """The frame ``number`` at scripted time ``t`` (s), stamped with host time ``now_ns``
         (``None`` = now, taken after the positions are computed: the scripted arm's kinematics
-        cost ~0.2 ms, which a stamp taken before would add to every measured latency)."""
+        cost ~0.2 ms, which a stamp taken before would add to every measured latency). A streamed
+        frame's ``stamp_transmit`` is rewritten when it is sent (:meth:`_send`)."""
         cfg = self.config
         pos = self._current_positions(t)
         rbs = []
@@ -351,10 +361,15 @@ class NatNetServer(LifecycleNode):
 
     def _send(self, frame: nn.FrameOfData) -> None:
         cfg = self.config
-        datagram = nn.encode_frame(frame, cfg.natnet_version)
+        datagram = bytearray(nn.encode_frame(frame, cfg.natnet_version))
         # unicast frames go from the command socket, to the address the client connected from
         sock = self._data_sock if cfg.multicast else self._cmd_sock
-        for target in self._targets():
+        targets = self._targets()
+        # stamp_transmit = when the datagram leaves, as Motive's: written into the encoded frame
+        # right before sendto, so that building and encoding the frame (~30 us) count as the
+        # server's own capture-to-transmit latency, not as transport
+        _TX.pack_into(datagram, len(datagram) - _tx_from_end(cfg.natnet_version), time.time_ns())
+        for target in targets:
             try:
                 sock.sendto(datagram, target)
             except OSError:
