@@ -1,6 +1,7 @@
 """Messages ↔ numpy at the edge of the perception nodes (one place, tested without a graph)."""
 from __future__ import annotations
 
+import struct
 from array import array
 from typing import Iterable, Mapping
 
@@ -80,6 +81,79 @@ def endpoints_from_msg(msg: SegmentEndpoints) -> tuple[np.ndarray, np.ndarray]:
     k = min(len(msg.valid), len(pts))
     valid[:k] = np.asarray(msg.valid[:k], dtype=bool)
     return pts, valid
+
+
+_CDR_LE = b'\x00\x01\x00\x00'       # encapsulation of little-endian plain CDR (XCDR1), rmw_fastrtps'
+_STAMP_LEN = struct.Struct('<iII')
+_U32 = struct.Struct('<I')
+_U64 = struct.Struct('<Q')
+
+
+def endpoints_from_cdr(data: bytes) -> tuple[int, int, np.ndarray, np.ndarray, int] | None:
+    """``(sec, nanosec, points (N, 3), valid (N,), frame_number)`` of a serialized
+    ``SegmentEndpoints`` (a ``raw=True`` subscription's sample), or ``None`` for anything not in
+    little-endian plain CDR (then :func:`rclpy.serialization.deserialize_message`). Reading the
+    fields where CDR puts them (each aligned to its size from the encapsulation's end) skips
+    building a Python ``Point`` per endplate: a third of ``state_estimator``'s own time per
+    frame. A ``valid`` shorter than the points counts as invalid, as in
+    :func:`endpoints_from_msg`."""
+    if data[:4] != _CDR_LE:
+        return None
+    try:
+        sec, nanosec, n = _STAMP_LEN.unpack_from(data, 4)
+        p = 12 + n                                # CDR offsets (origin after the encapsulation)
+        p += -p % 4
+        n = _U32.unpack_from(data, 4 + p)[0]
+        p += 4
+        if n:
+            p += -p % 8                           # (Fast CDR aligns at the first element only)
+        if n > (len(data) - 4 - p) // 24:
+            return None
+        pts = np.frombuffer(data, '<f8', 3 * n, 4 + p).reshape(n, 3)
+        p += 24 * n
+        m = _U32.unpack_from(data, 4 + p)[0]
+        p += 4
+        flags = np.frombuffer(data, np.uint8, m, 4 + p)
+        p += m
+        p += -p % 8
+        frame_number = _U64.unpack_from(data, 4 + p)[0]
+    except (struct.error, ValueError):
+        return None
+    valid = np.zeros(n, dtype=bool)
+    k = min(m, n)
+    valid[:k] = flags[:k] != 0
+    return sec, nanosec, pts, valid, frame_number
+
+
+class ArmStateMessage:
+    """One ``ArmState`` built once and refilled for every frame (it is serialised during
+    ``publish``); array fields are set as ``array('d')``, which the generated setters take as
+    they are."""
+
+    def __init__(self, frame_id: str = 'arm_base') -> None:
+        self.msg = ArmState()
+        self.msg.header.frame_id = frame_id
+        self._stamp = self.msg.header.stamp
+
+    def fill(self, sec: int, nanosec: int, gamma: float, kappa: np.ndarray, lengths: np.ndarray,
+             tip_angles: np.ndarray, valid: bool, age: float, out_of_plane: np.ndarray) -> ArmState:
+        msg = self.msg
+        self._stamp.sec = sec
+        self._stamp.nanosec = nanosec
+        msg.gamma = float(gamma)
+        msg.curvature = _doubles(kappa)
+        msg.length = _doubles(lengths)
+        msg.tip_angle = _doubles(tip_angles)
+        msg.valid = bool(valid)
+        msg.age = float(age)
+        msg.out_of_plane = _doubles(out_of_plane)
+        return msg
+
+
+def _doubles(x) -> array:
+    a = array('d')
+    a.frombytes(np.ascontiguousarray(x, dtype=float).tobytes())
+    return a
 
 
 def arm_state_to_msg(stamp: Time, gamma: float, kappa, lengths, tip_angles, valid: bool, age: float = 0.0,

@@ -29,7 +29,9 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from softarm_msgs.msg import ArmState, SegmentEndpoints, StageState
 
-from softarm_perception.conversions import (arm_state_to_msg, diagnostic_status, endpoints_from_msg, ns_from_time,
+from rclpy.serialization import deserialize_message
+
+from softarm_perception.conversions import (ArmStateMessage, diagnostic_status, endpoints_from_cdr, endpoints_from_msg,
                                             sensor_qos)
 from softarm_perception.estimator_core import EstimatorConfig, StateEstimatorCore
 
@@ -87,7 +89,9 @@ class StateEstimator(Node):
         self.published = 0
         self._pub = self.create_publisher(ArmState, 'arm/state', 100)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(SegmentEndpoints, 'mocap/endpoints', self._on_endpoints, sensor_qos())
+        self._out = ArmStateMessage(self.params.frame_id)
+        # serialized samples, read by endpoints_from_cdr (no Python message per frame)
+        self.create_subscription(SegmentEndpoints, 'mocap/endpoints', self._on_endpoints, sensor_qos(), raw=True)
         self.create_subscription(StageState, 'stage/state', self._on_stage, qos_profile_sensor_data)
         # steady clock: /diagnostics keeps coming when sim time stands still or has not started
         self.create_timer(self.params.diagnostics_period, self._publish_diagnostics,
@@ -115,13 +119,17 @@ class StateEstimator(Node):
             self._gamma = float(msg.angle)
             self._stage_seen = self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_endpoints(self, msg: SegmentEndpoints) -> None:
-        pts, valid = endpoints_from_msg(msg)
-        t = ns_from_time(msg.header.stamp) * 1e-9
+    def _on_endpoints(self, data: bytes | SegmentEndpoints) -> None:
+        fields = endpoints_from_cdr(data) if isinstance(data, bytes) else None
+        if fields is None:
+            msg = deserialize_message(data, SegmentEndpoints) if isinstance(data, bytes) else data
+            fields = (msg.header.stamp.sec, msg.header.stamp.nanosec, *endpoints_from_msg(msg), msg.frame_number)
+        sec, nanosec, pts, valid, _frame = fields
+        t = (sec * 1_000_000_000 + nanosec) * 1e-9
         gamma = self._gamma + self.params.plane_angle
         est = self.core.update(pts, valid, gamma, t)
-        self._pub.publish(arm_state_to_msg(msg.header.stamp, gamma, est.kappa, est.lengths, est.tip_angles,
-                                           est.valid, est.age, est.out_of_plane, self.params.frame_id))
+        self._pub.publish(self._out.fill(sec, nanosec, gamma, est.kappa, est.lengths, est.tip_angles, est.valid,
+                                         est.age, est.out_of_plane))
         self.published += 1
 
     def diagnostics(self) -> DiagnosticStatus:
