@@ -51,6 +51,7 @@ from common import table, write_result  # noqa: E402
 
 WARMUP = 3.0       # s after the first arm/state before measuring
 NODES = ('mocap_endpoints', 'state_estimator')   # per-thread CPU of these
+POLL = 0.01       # s between takes of the polled readers (depth 1000: 2.7 s at 360 Hz)
 TAIL = 0.5         # s of frames at the end of the window whose states may still be in flight
 
 
@@ -175,14 +176,16 @@ def run_rate(rate: float, duration: float, log_dir: Path, rt_priority: int = 0) 
     def received(info) -> int:
         return int(info.get('received_timestamp') or 0) or time.time_ns()
 
-    # raw (serialized) samples, decoded after the run: this process's own CPU at 360 Hz competes
-    # with the nodes' on two cores (the classic executor took ~45 % of one, deserialising both)
+    # Raw (serialized) samples, taken every POLL s straight from the readers and decoded after
+    # the run: this process's CPU competes with the nodes' on two cores (the classic executor
+    # woken for every sample took ~45 % of one). The latency is the DDS receive stamp, which
+    # the polling does not delay.
     raw_states: list[tuple[int, bytes]] = []
     raw_endpoints: list[tuple[int, bytes]] = []
-    node.create_subscription(ArmState, 'arm/state', lambda m, info: raw_states.append((received(info), m)), 1000,
-                             raw=True)
-    node.create_subscription(SegmentEndpoints, 'mocap/endpoints',
-                             lambda m, info: raw_endpoints.append((received(info), m)), sensor_qos(1000), raw=True)
+    poller = rclpy.create_node('bench_perception_poll', context=ctx)      # on no executor
+    polled = [(poller.create_subscription(ArmState, 'arm/state', lambda m: None, 1000, raw=True), raw_states),
+              (poller.create_subscription(SegmentEndpoints, 'mocap/endpoints', lambda m: None, sensor_qos(1000),
+                                          raw=True), raw_endpoints)]
     arrivals = raw_states
     from diagnostic_msgs.msg import DiagnosticArray
 
@@ -194,7 +197,19 @@ def run_rate(rate: float, duration: float, log_dir: Path, rt_priority: int = 0) 
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
     ex = _executor(ctx)
-    ex.add_node(node)
+    ex.add_node(node)                 # /diagnostics
+
+    def pump(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            for sub, out in polled:
+                with sub.handle:
+                    while (got := sub.handle.take_message(sub.msg_type, True)) is not None:
+                        out.append((received(got[1]), got[0]))
+            ex.spin_once(timeout_sec=0.0)
+            if time.monotonic() >= end:
+                return
+            time.sleep(POLL)
     th = threading.Thread(target=sniffer, daemon=True)
     try:
         for name, cmd in specs.items():
@@ -206,10 +221,9 @@ def run_rate(rate: float, duration: float, log_dir: Path, rt_priority: int = 0) 
         while not arrivals:
             if time.monotonic() > deadline:
                 raise RuntimeError(f'no arm/state within 30 s; logs in {log_dir}')
-            ex.spin_once(timeout_sec=0.05)
+            pump(0.05)
         end_warm = time.monotonic() + WARMUP
-        while time.monotonic() < end_warm:
-            ex.spin_once(timeout_sec=0.05)
+        pump(end_warm - time.monotonic())
         w0_ns = time.time_ns()
         cpu0 = {n: _cpu_seconds(p.pid) for n, p in procs.items()}
         cpu0['bench'] = _cpu_seconds(os.getpid())
@@ -217,8 +231,7 @@ def run_rate(rate: float, duration: float, log_dir: Path, rt_priority: int = 0) 
         missed0 = int(diag.get('mocap_endpoints', {}).get('frames_missed', 0))
         thr0 = {n: _thread_cpu(procs[n].pid) for n in NODES}
         t0 = time.monotonic()
-        while time.monotonic() - t0 < duration:
-            ex.spin_once(timeout_sec=0.05)
+        pump(duration)
         cpu1 = {n: _cpu_seconds(p.pid) for n, p in procs.items()}
         cpu1['bench'] = _cpu_seconds(os.getpid())
         drops1 = _udp_drops(procs['mocap_endpoints'].pid)
@@ -226,8 +239,7 @@ def run_rate(rate: float, duration: float, log_dir: Path, rt_priority: int = 0) 
         wall = time.monotonic() - t0
         w1_ns = time.time_ns()
         end_drain = time.monotonic() + 1.5           # the states in flight, one more /diagnostics
-        while time.monotonic() < end_drain:
-            ex.spin_once(timeout_sec=0.05)
+        pump(end_drain - time.monotonic())
         missed1 = int(diag.get('mocap_endpoints', {}).get('frames_missed', 0))
     finally:
         stop.set()
@@ -244,6 +256,7 @@ def run_rate(rate: float, duration: float, log_dir: Path, rt_priority: int = 0) 
         sniff.close()
         ex.shutdown()
         node.destroy_node()
+        poller.destroy_node()
         ctx.try_shutdown()
 
     def stamp_ns(m) -> int:
