@@ -113,6 +113,19 @@ def _executor(ctx):
     return SingleThreadedExecutor(context=ctx)
 
 
+def _hold_domain(domain: int) -> int:
+    """Hold the test suite's lock on ``domain`` (conftest.py's ``ros_domain``: a flock on
+    ``/tmp/softarm-domain-locks/N.lock``) so that no test picks it meanwhile: a test's nodes on the
+    bench's domain answered its topics (thousands of unmatched states, nonsense frame numbers)."""
+    import fcntl
+
+    d = Path(os.environ.get('SOFTARM_DOMAIN_LOCK_DIR', '/tmp/softarm-domain-locks'))
+    d.mkdir(parents=True, exist_ok=True)
+    fd = os.open(d / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
+    fcntl.flock(fd, fcntl.LOCK_EX)       # waits for a test that holds it
+    return fd
+
+
 def _free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(('127.0.0.1', 0))
@@ -132,7 +145,6 @@ def run_rate(rate: float, duration: float, log_dir: Path, rt_priority: int = 0) 
     cmd_port, data_port = _free_port(), _free_port()
     group = f'239.255.{random.randint(100, 200)}.{random.randint(1, 254)}'
     net = ['-p', f'command_port:={cmd_port}', '-p', f'data_port:={data_port}', '-p', f'multicast_group:={group}']
-    # the caller's ROS_DOMAIN_ID when set (a helper's own range), else one above the tests' 1..101
     domain = os.environ.get('ROS_DOMAIN_ID') or str(random.randint(102, 160))
     env = dict(os.environ, ROS_DOMAIN_ID=domain, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
@@ -331,6 +343,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--name', default='perception', help='result name (bench/results/NAME.json)')
     ap.add_argument('--rt-priority', type=int, default=0, help='run the three processes SCHED_FIFO at this priority')
     a = ap.parse_args(argv)
+    # the caller's ROS_DOMAIN_ID when set (a helper's own range), else one above the tests' 1..101;
+    # held for the whole run
+    os.environ['ROS_DOMAIN_ID'] = os.environ.get('ROS_DOMAIN_ID') or str(random.randint(102, 160))
+    domain_fd = _hold_domain(int(os.environ['ROS_DOMAIN_ID']))  # noqa: F841 (closed at exit)
     log_dir = Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_perception_{os.getpid()}'
     log_dir.mkdir(parents=True, exist_ok=True)
     rows = []
