@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import collections
 import importlib
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -330,6 +331,12 @@ def make_node(**node_kwargs) -> Recorder:
 
 def main(args=None) -> int:
     """``ros2 run softarm_control recorder --ros-args -p output:=BAGDIR``."""
+    # Shorter GIL slices for the writer thread: on the EventsExecutor the recorder fell behind
+    # the publishers' KEEP_LAST 10 history when the simulator ran at ~3x real time (a 10-trial
+    # kinematic run lost 358 messages in transport; none on the classic executor, which was 4x
+    # the CPU). Our reading, not proven: the executor's middleware callbacks wait for the GIL
+    # while the writer holds it for Python's default 5 ms. With 0.5 ms slices: 0 lost in 3 runs.
+    sys.setswitchinterval(0.0005)
     rclpy.init(args=args)
     node = None
     rc = 0
