@@ -10,6 +10,7 @@
   <exec_depend>softarm</exec_depend>
   <exec_depend>softarm_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>softarm_ros</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

@@ -28,6 +28,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from softarm_msgs.msg import ArmState, SegmentEndpoints, StageState
+from softarm_ros.executors import events_executor, spin_until_shutdown
 
 from rclpy.serialization import deserialize_message
 
@@ -168,34 +169,17 @@ def make_node(**node_kwargs) -> StateEstimator:
     return StateEstimator(**node_kwargs)
 
 
-def make_executor():
-    """rclpy's C++ EventsExecutor (``rclpy.experimental``) by default: half the node's CPU at
-    360 Hz and a third of its p99 latency against the classic SingleThreadedExecutor
-    (bench_perception); ``SOFTARM_EXECUTOR=single`` selects the classic one (also the fallback
-    where rclpy has no EventsExecutor). Both run beside a ``/clock`` with ``use_sim_time``
-    (test_state_estimator); the node's only timer is on the steady clock."""
-    import os
-
-    from rclpy.executors import SingleThreadedExecutor
-
-    if os.environ.get('SOFTARM_EXECUTOR', 'events') != 'single':
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:
-            return SingleThreadedExecutor()
-        return EventsExecutor()
-    return SingleThreadedExecutor()
-
-
 def main(args=None) -> int:
     rclpy.init(args=args)
     node = None
     try:
         node = make_node()
-        executor = make_executor()
+        # rclpy's EventsExecutor: half the node's CPU at 360 Hz and a third of its p99 latency
+        # against the classic SingleThreadedExecutor (bench_perception); both run beside a
+        # /clock with use_sim_time (test_state_estimator); the node's only timer is steady
+        executor = events_executor()
         executor.add_node(node)
-        while node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
+        spin_until_shutdown(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
