@@ -18,7 +18,7 @@ The profile is then the time-optimal one from (κ₀, κ̇₀) to (κ_f, 0) unde
 * with u₀ = s κ̇₀ and D = s (κ_f − κ₀), the peak speed in direction s is
   ``v_p = min(κ̇_max, sqrt(κ̈_max D + u₀²/2))`` (the triangle: (v_p² − u₀²)/(2κ̈) + v_p²/(2κ̈) = D);
   phase 1 takes κ̇ from κ̇₀ to s v_p at ±κ̈_max (``t_ramp``), then a cruise at v_p
-  (``t_cruise``, 0 for a triangle), then the deceleration to rest (``t_decel`` = v_p / κ̈_max).
+  (``t_cruise``, 0 for a triangle), then the deceleration to rest (v_p / κ̈_max).
 * |κ̇₀| > κ̇_max (e.g. a goal with a lower limit preempts a fast one): phase 1 brakes at κ̈_max
   until |κ̇| = κ̇_max — the only place where the velocity limit is exceeded, and it is left as
   fast as the acceleration limit allows. Everywhere else |κ̇| ≤ κ̇_max, and |κ̈| ≤ κ̈_max always.
@@ -70,8 +70,8 @@ class TrapezoidalTrajectory:
         (accelerating, or braking when |v0| > ``kdot_max``).
     :ivar t_cruise: duration of the constant-velocity phase, s (0 for a triangle).
     :ivar t_final: end time of each segment's move, s.
-    :ivar v0: initial κ̇, 1/(m s) (0: from rest, Algorithm 2 as printed).
-    :ivar t_decel: duration of the final deceleration to rest, s (= ``t_ramp`` from rest).
+    :ivar v0: initial κ̇, 1/(m s) (0: from rest, Algorithm 2 as printed). The final deceleration
+        to rest takes ``v_peak / accel`` (= ``t_ramp`` from rest).
     """
 
     k0: np.ndarray
@@ -83,7 +83,6 @@ class TrapezoidalTrajectory:
     t_cruise: np.ndarray
     t_final: np.ndarray
     v0: np.ndarray
-    t_decel: np.ndarray
 
     @property
     def duration(self) -> float:
@@ -183,4 +182,4 @@ def generate_traj(k0: ArrayLike, kf: ArrayLike, kdot_max: ArrayLike,
     tf = (t1 + t3) + tc
     return TrapezoidalTrajectory(k0=k0.copy(), kf=kf.copy(), direction=s, v_peak=v,
                                  accel=amax.copy(), t_ramp=t1, t_cruise=tc, t_final=tf,
-                                 v0=v0, t_decel=t3)
+                                 v0=v0)
