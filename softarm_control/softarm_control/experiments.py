@@ -78,18 +78,21 @@ class SineCondition:
             offset = np.full_like(t, self.offset_final)
         return offset + self.amplitude * np.sin(self.omega * t)
 
+    @property
+    def ramp_rate(self) -> float:
+        """Slope of the offset while it ramps, 1/(m s) (0 without a ramp)."""
+        return self.offset_final / self.offset_ramp if self.offset_ramp > 0 else 0.0
+
     def rate(self, t: np.ndarray | float) -> np.ndarray:
         """κ̇_ref at times ``t``, 1/(m s) (the offset ramp's slope while it ramps)."""
         t = np.asarray(t, dtype=float)
-        ramping = (t >= 0.0) & (t < self.offset_ramp) if self.offset_ramp > 0 else np.zeros_like(t, dtype=bool)
-        ramp = np.where(ramping, self.offset_final / self.offset_ramp if self.offset_ramp > 0 else 0.0, 0.0)
+        ramp = np.where((t >= 0.0) & (t < self.offset_ramp), self.ramp_rate, 0.0)
         return ramp + self.amplitude * self.omega * np.cos(self.omega * t)
 
     @property
     def peak_rate(self) -> float:
         """Bound on |κ̇_ref|, 1/(m s): the wave's peak slope plus the offset ramp's."""
-        ramp = abs(self.offset_final) / self.offset_ramp if self.offset_ramp > 0 else 0.0
-        return abs(self.amplitude * self.omega) + ramp
+        return abs(self.amplitude * self.omega) + abs(self.ramp_rate)
 
     @property
     def peak_acceleration(self) -> float:
