@@ -57,10 +57,10 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
-# not rclpy's: its 7.1 MultiThreadedExecutor busy-loops with the GIL held (rclpy#1452)
-from softarm_ros.executors import MultiThreadedExecutor
 from softarm_msgs.action import MoveToPoint, RotateStage, ShapeTarget
 from softarm_msgs.msg import ArmState
+# not rclpy's: its 7.1 MultiThreadedExecutor busy-loops with the GIL held (rclpy#1452)
+from softarm_ros.executors import MultiThreadedExecutor
 
 from softarm.arm import ArmSpec
 from softarm.ik import (ApproachMonitor, inverse_kin, planar_bounds_from_spec, planar_tip_derivatives,

@@ -27,10 +27,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from softarm_msgs.msg import ArmState, SegmentEndpoints, StageState
 from softarm_ros.executors import events_executor, spin_until_shutdown
-
-from rclpy.serialization import deserialize_message
 
 from softarm_perception.conversions import (ArmStateMessage, diagnostic_status, endpoints_from_cdr, endpoints_from_msg,
                                             sensor_qos)
@@ -120,10 +119,10 @@ class StateEstimator(Node):
             self._gamma = float(msg.angle)
             self._stage_seen = self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_endpoints(self, data: bytes | SegmentEndpoints) -> None:
-        fields = endpoints_from_cdr(data) if isinstance(data, bytes) else None
-        if fields is None:
-            msg = deserialize_message(data, SegmentEndpoints) if isinstance(data, bytes) else data
+    def _on_endpoints(self, data: bytes) -> None:
+        fields = endpoints_from_cdr(data)
+        if fields is None:  # not little-endian plain CDR: rclpy's decoder
+            msg = deserialize_message(data, SegmentEndpoints)
             fields = (msg.header.stamp.sec, msg.header.stamp.nanosec, *endpoints_from_msg(msg), msg.frame_number)
         sec, nanosec, pts, valid, _frame = fields
         t = (sec * 1_000_000_000 + nanosec) * 1e-9

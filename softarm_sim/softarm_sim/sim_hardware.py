@@ -82,8 +82,8 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from softarm_msgs.action import RotateStage
-from softarm_ros.executors import events_executor
 from softarm_msgs.msg import ArmState, CylinderCommand, CylinderState, SegmentEndpoints, StageState
+from softarm_ros.executors import events_executor
 from std_srvs.srv import Trigger
 
 from softarm_sim.models.scene import Scene, SceneError, load_scene
