@@ -93,15 +93,16 @@ def events_executor(*, context=None):
     return executors.SingleThreadedExecutor(context=context)
 
 
-def spin_until_shutdown(executor, context, period: float = 0.1) -> None:
-    """Run ``executor`` until ``context`` shuts down, one ``spin_once(period)`` at a time.
+def spin_until_shutdown(executor, context, period: float = 0.1, stop=None) -> None:
+    """Run ``executor`` until ``context`` shuts down (or ``stop()`` is true), one
+    ``spin_once(period)`` at a time.
 
     The Jazzy wheels' ``EventsExecutor.spin()`` busy-waits at ~50 % of a core and never fires
     a timer (measured: 0 of 30 callbacks of a 10 Hz timer in 3 s), while a ``spin_once`` loop
     fires all 30 at ~0.2 % CPU; a shutdown is noticed within ``period``.
     """
     try:
-        while context.ok():
+        while context.ok() and not (stop is not None and stop()):
             executor.spin_once(timeout_sec=period)
     except executors.ExternalShutdownException:
         pass

@@ -110,3 +110,16 @@ def test_softarm_executor_single_selects_the_classic_executor(rclpy_context, mon
     assert isinstance(events_executor(context=rclpy_context), SingleThreadedExecutor)
     monkeypatch.setenv('SOFTARM_EXECUTOR', 'events')
     assert not isinstance(events_executor(context=rclpy_context), SingleThreadedExecutor)
+
+
+def test_spin_until_shutdown_ends_when_stop_says_so(rclpy_context):
+    node = rclpy.create_node('stopper', context=rclpy_context)
+    ticks = []
+    node.create_timer(0.01, lambda: ticks.append(1))
+    ex = events_executor(context=rclpy_context)
+    ex.add_node(node)
+    try:
+        spin_until_shutdown(ex, rclpy_context, stop=lambda: len(ticks) >= 5)
+        assert len(ticks) == 5 and rclpy_context.ok()
+    finally:
+        node.destroy_node()

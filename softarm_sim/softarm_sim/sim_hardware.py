@@ -83,7 +83,7 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from softarm_msgs.action import RotateStage
 from softarm_msgs.msg import ArmState, CylinderCommand, CylinderState, SegmentEndpoints, StageState
-from softarm_ros.executors import events_executor
+from softarm_ros.executors import events_executor, spin_until_shutdown
 from std_srvs.srv import Trigger
 
 from softarm_sim.models.scene import Scene, SceneError, load_scene
@@ -675,11 +675,9 @@ def main(args=None) -> int:
         node = make_node()
         executor = events_executor()
         executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.5)
-            if node.startup_error is not None:
-                rc = 2
-                break
+        spin_until_shutdown(executor, node.context, stop=lambda: node.startup_error is not None)
+        if node.startup_error is not None:
+            rc = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:  # the context went away under a publisher during shutdown
