@@ -217,7 +217,7 @@ class Driver:
 def _send_long_goal(ctx, drv):
     """A goal that keeps the controller tracking for the whole measurement (retried until the
     controller has measurements and answers; ``drv`` keeps publishing states meanwhile)."""
-    from rclpy.action import ActionClient
+    from softarm_ros.actions import ActionClient   # rclpy's can drop the answer (rclpy#1123)
     from rclpy.node import Node
     from softarm_msgs.action import ShapeTarget
 

@@ -189,13 +189,13 @@ def run_positioning(n: int, seed: int, scene_name: str = 'kinematic', variants: 
     from ament_index_python.packages import get_package_share_directory
     from geometry_msgs.msg import Point
     from rclpy.context import Context
-    from rclpy.executors import MultiThreadedExecutor
+    from softarm_ros.executors import MultiThreadedExecutor   # rclpy#1452
     from rclpy.parameter import Parameter
     from softarm_msgs.action import MoveToPoint
 
     from softarm.ik import planar_to_3d
     from softarm_control.bringup import launch_graph
-    from softarm_control.positioner import _ActionClient
+    from softarm_ros.actions import ActionClient
 
     spec = ArmSpec.default()
     L = np.asarray(spec.total_lengths, dtype=float)
@@ -229,7 +229,7 @@ def run_positioning(n: int, seed: int, scene_name: str = 'kinematic', variants: 
             rclpy.init(context=ctx)
             node = rclpy.create_node('bench_positioning', context=ctx,
                                      parameter_overrides=[Parameter('use_sim_time', value=True)])
-            client = _ActionClient(node, MoveToPoint, 'arm/move_to_point')   # rclpy#1123
+            client = ActionClient(node, MoveToPoint, 'arm/move_to_point')   # rclpy#1123
             ex = MultiThreadedExecutor(num_threads=2, context=ctx)
             ex.add_node(node)
             threading.Thread(target=lambda: _quiet(ex), daemon=True).start()

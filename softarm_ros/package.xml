@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>softarm_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

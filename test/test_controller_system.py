@@ -46,7 +46,7 @@ class Client:
     """The test's own node: the arm/shape action client and an arm/state recorder (sim stamps)."""
 
     def __init__(self, ctx):
-        from rclpy.action import ActionClient
+        from softarm_ros.actions import ActionClient   # rclpy's can drop the answer (rclpy#1123)
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from softarm_msgs.action import ShapeTarget

@@ -73,9 +73,9 @@ class _Client:
 
     def __init__(self, context):
         import rclpy
-        from rclpy.action import ActionClient
+        from softarm_ros.actions import ActionClient   # rclpy's can drop the answer (rclpy#1123)
         from action_msgs.msg import GoalStatusArray
-        from rclpy.executors import MultiThreadedExecutor
+        from softarm_ros.executors import MultiThreadedExecutor   # rclpy#1452
         from rclpy.qos import qos_profile_sensor_data
 
         from softarm_msgs.action import MoveToPoint

@@ -52,14 +52,16 @@ import rclpy
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from softarm_msgs.action import MoveToPoint, RotateStage, ShapeTarget
 from softarm_msgs.msg import ArmState
-# not rclpy's: its 7.1 MultiThreadedExecutor busy-loops with the GIL held (rclpy#1452)
+# not rclpy's: its 7.1 ActionClient can drop an answer taken by another thread (rclpy#1123), and
+# its 7.1 MultiThreadedExecutor busy-loops with the GIL held (rclpy#1452)
+from softarm_ros.actions import ActionClient
 from softarm_ros.executors import MultiThreadedExecutor
 
 from softarm.arm import ArmSpec
@@ -112,36 +114,6 @@ def _rng(lo: float, hi: float) -> list[FloatingPointRange]:
     return [FloatingPointRange(from_value=lo, to_value=hi)]
 
 
-class _ActionClient(ActionClient):
-    """rclpy 7.1's ActionClient registers a request's future only after sending the request, so
-    on a MultiThreadedExecutor another thread can take the answer in between and drop it
-    ("Ignoring unexpected goal response ...", ros2/rclpy#1123, fixed upstream by #1308 but not in
-    this wheel; seen here: a re-planned shape goal the controller accepted never answered). A
-    request is sent and registered under one lock, and an answer is handled only after any send
-    in progress has registered its future."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self._request_lock = threading.Lock()
-
-    def send_goal_async(self, *args, **kwargs):
-        with self._request_lock:
-            return super().send_goal_async(*args, **kwargs)
-
-    def _cancel_goal_async(self, goal_handle):
-        with self._request_lock:
-            return super()._cancel_goal_async(goal_handle)
-
-    def _get_result_async(self, goal_handle):
-        with self._request_lock:
-            return super()._get_result_async(goal_handle)
-
-    async def execute(self, taken_data):
-        with self._request_lock:     # a barrier: the answer's request is registered by now
-            pass
-        await super().execute(taken_data)
-
-
 class Positioner(Node):
     """Algorithm 5 (moveToPoint) on the ``arm/move_to_point`` action; see the module docstring."""
 
@@ -163,8 +135,8 @@ class Positioner(Node):
         self._active = None                    # the running goal's _Run
         self._group = ReentrantCallbackGroup()
         self.create_subscription(ArmState, 'arm/state', self._on_state, 10, callback_group=self._group)
-        self._shape = _ActionClient(self, ShapeTarget, 'arm/shape', callback_group=self._group)
-        self._stage = _ActionClient(self, RotateStage, 'stage/rotate', callback_group=self._group)
+        self._shape = ActionClient(self, ShapeTarget, 'arm/shape', callback_group=self._group)
+        self._stage = ActionClient(self, RotateStage, 'stage/rotate', callback_group=self._group)
         self._timer = self.create_timer(0.02, self._on_timer, callback_group=self._group)
         self._server = ActionServer(self, MoveToPoint, 'arm/move_to_point', self._execute,
                                     goal_callback=lambda _g: GoalResponse.ACCEPT,

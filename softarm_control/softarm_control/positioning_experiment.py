@@ -172,9 +172,9 @@ class _Client:
         self.node = rclpy.create_node('softarm_positioning_experiment', context=context,
                                       parameter_overrides=[Parameter('use_sim_time', value=True)])
         # goals are sent from this thread while the executor spins in another (rclpy#1123)
-        from softarm_control.positioner import _ActionClient
+        from softarm_ros.actions import ActionClient
 
-        self.client = _ActionClient(self.node, MoveToPoint, 'arm/move_to_point')
+        self.client = ActionClient(self.node, MoveToPoint, 'arm/move_to_point')
         self.lock = threading.Lock()
         self.meas: list = []
         self.ref: list = []

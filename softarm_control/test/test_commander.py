@@ -15,11 +15,11 @@ import pytest
 import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
 
 from softarm_control.commander import CommanderError, SoftArmCommander, TaskResult
 from softarm_msgs.action import ShapeTarget
 from softarm_msgs.msg import ArmState
+from softarm_ros.executors import MultiThreadedExecutor   # not rclpy's: rclpy#1452
 
 
 class _ShapeServerDouble:

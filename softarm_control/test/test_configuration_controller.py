@@ -16,12 +16,13 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from softarm_msgs.action import ShapeTarget
 from softarm_msgs.msg import ArmState, CylinderCommand
+# the client sends from the test's thread while another spins: rclpy's can drop the answer (rclpy#1123)
+from softarm_ros.actions import ActionClient
 
 from softarm.actuation import bend_from_channel_volumes
 from softarm.arm import ArmSpec

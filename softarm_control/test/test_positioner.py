@@ -19,11 +19,14 @@ import pytest
 import rclpy
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import Point, Vector3
-from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.task import Future
+# the client sends from the test's thread while another spins: rclpy's can drop the answer
+# (rclpy#1123); rclpy's MultiThreadedExecutor busy-loops (rclpy#1452)
+from softarm_ros.actions import ActionClient
+from softarm_ros.executors import MultiThreadedExecutor
 
 from softarm.arm import ArmSpec
 from softarm.ik import planar_tips, planar_to_3d

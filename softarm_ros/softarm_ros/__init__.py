@@ -1,1 +1,2 @@
-"""rclpy plumbing shared by softarm's nodes (executors that work around rclpy 7.1 bugs)."""
+"""rclpy plumbing shared by softarm's nodes: an executor and an action client that work around
+rclpy 7.1 bugs, and the spin loop every node uses."""
