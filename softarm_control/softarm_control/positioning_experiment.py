@@ -238,6 +238,7 @@ class _Client:
 
     def close(self) -> None:
         self.executor.shutdown()
+        self.thread.join(5.0)      # a spin still building its wait set would find the node gone
         self.node.destroy_node()
 
 

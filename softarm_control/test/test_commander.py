@@ -61,6 +61,7 @@ class _ShapeServerDouble:
 
     def close(self):
         self.executor.shutdown()
+        self.thread.join(5.0)      # a spin still building its wait set would find the server gone
         self.server.destroy()
         self.node.destroy_node()
 

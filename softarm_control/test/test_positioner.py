@@ -180,6 +180,7 @@ class _Graph:
 
     def close(self):
         self.executor.shutdown()
+        self.thread.join(5.0)      # a spin still building its wait set would find the nodes gone
         self.positioner.destroy_node()
         self.node.destroy_node()
 
