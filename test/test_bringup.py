@@ -35,6 +35,10 @@ def test_bad_configs_name_the_problem(tmp_path):
     with pytest.raises(BringupError, match='NODE.NAME:=VALUE'):
         parse_param_override('rate=3')
     assert parse_param_override('sim_hardware.rate:=120.0') == ('sim_hardware', 'rate', 120.0)
+    with pytest.raises(BringupError, match="mode 'hardware' has no node 'jrk_drivr'.*jrk_driver"):
+        GraphConfig.load(None, 'hardware', overrides={'jrk_drivr': {'port': '/dev/ttyUSB0'}})
+    all_nodes = GraphConfig.load(None, 'sim', overrides={'/**': {'autostart': False}})
+    assert all_nodes.parameters['/**']['ros__parameters']['autostart'] is False
 
 
 def test_cli_rejects_unknown_mode_config_at_once(processes, executable, tmp_path):

@@ -157,7 +157,12 @@ class GraphConfig:
         if scene is not None:
             params.setdefault('sim_hardware', {'ros__parameters': {}})
             params['sim_hardware']['ros__parameters']['scene'] = scene
+        names = [e.executable for e in nodes]      # each node is named after its executable
         for node, values in (overrides or {}).items():
+            if node not in names and node != '/**':
+                # a typo (jrk_drivr.port) would otherwise be dropped and the default port opened
+                raise BringupError(f'--param {node}.{next(iter(values), "NAME")}: mode {mode!r} has no '
+                                   f'node {node!r} (its nodes: {", ".join(names)}; "/**" for all)')
             params.setdefault(node, {'ros__parameters': {}})
             params[node]['ros__parameters'].update(values)
         return cls(mode, nodes, params, use_sim_time)
