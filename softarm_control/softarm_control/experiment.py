@@ -581,7 +581,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='softarm_experiment', description=__doc__.split('\n\n')[0])
     p.add_argument('name', metavar='NAME', help=f'{", ".join(EXPERIMENTS)} (or: report BAGDIR)')
     p.add_argument('--trials', type=int, default=None, help="number of trials (default: the paper's)")
-    p.add_argument('--seed', type=int, default=None, help="simulator seed (default: the scene's)")
+    p.add_argument('--seed', type=int, default=None, help="simulator seed (default: the scene's; "
+                                                          'positioning: seeds its targets, default 0)')
     p.add_argument('--scene', default=None, help='simulator scene name or file (default: hanging; '
                                                  'sine_tracking for the sine experiment)')
     p.add_argument('--out', type=Path, default=None, help='output directory (default results/NAME)')
@@ -589,7 +590,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                          'instead of starting the simulated one')
     p.add_argument('--real-time-factor', type=float, default=-1.0,
                    help="simulator speed, sim s per wall s (0 = as fast as possible; default: the scene's)")
-    p.add_argument('--trial-timeout', type=float, default=60.0, help='s a goal may take (default 60)')
+    p.add_argument('--trial-timeout', type=float, default=60.0,
+                   help='s a goal may take (default 60; positioning: 400 s of wall time per trial)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--duration', type=float, default=None, metavar='S',
                    help='sine_tracking: s per condition (> 0; default: one period of the wave, at '
@@ -633,6 +635,8 @@ def main(args: list[str] | None = None) -> int:
         if opts.name not in EXPERIMENTS:
             raise UsageError(f'unknown experiment {opts.name!r}; choose one of {", ".join(EXPERIMENTS)} '
                              'or "report BAGDIR"')
+        if not opts.trial_timeout > 0:
+            raise UsageError(f'--trial-timeout must be > 0 s, not {opts.trial_timeout}')
         if opts.name == 'positioning':
             return _positioning(opts)
         conditions = None if opts.conditions is None else \
@@ -664,12 +668,25 @@ def _positioning(opts) -> int:
               '(softarm_control.positioning_experiment has no run_positioning_trials)', file=sys.stderr)
         return 2
     try:
+        # options of the shape and sine experiments that mean nothing here are refused, not ignored
+        unused = [flag for flag, given in (('--real-time-factor', opts.real_time_factor != -1.0),
+                                           ('--duration', opts.duration is not None),
+                                           ('--conditions', opts.conditions is not None)) if given]
+        if unused:
+            raise UsageError(f'positioning does not take {", ".join(unused)} (each trial runs the '
+                             'ball scene in lockstep until the goal is reached or --trial-timeout)')
+        if opts.trials is not None and opts.trials < 1:
+            raise UsageError(f'--trials must be >= 1, not {opts.trials}')
+        scene = None if opts.attach else check_scene(opts.scene or 'ball')
         out = prepare_out(opts.out or Path('results') / 'positioning')
     except UsageError as exc:
         print(f'softarm_experiment: {exc}', file=sys.stderr)
         return 2
-    return int(fn(trials=opts.trials, seed=0 if opts.seed is None else opts.seed, scene=opts.scene,
-                  out=out, attach=opts.attach) or 0)
+    # --trial-timeout: the shape experiments' 60 s default is a shape goal's; a positioning
+    # trial (several re-planned moves and a turn of the stage) gets its own default unless given
+    kw = {} if opts.trial_timeout == 60.0 else {'trial_timeout': float(opts.trial_timeout)}
+    return int(fn(trials=opts.trials, seed=0 if opts.seed is None else opts.seed, scene=scene,
+                  out=out, attach=opts.attach, **kw) or 0)
 
 
 if __name__ == '__main__':

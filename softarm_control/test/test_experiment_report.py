@@ -143,6 +143,16 @@ def test_bad_input_fails_at_once(tmp_path: Path, capsys, monkeypatch):
         assert 'cannot be written' in capsys.readouterr().err
     finally:
         ro.chmod(0o700)
+    assert experiment_main(['s_shape', '--trial-timeout', '0', '--out', str(tmp_path / 's')]) == 2
+    assert '--trial-timeout must be > 0' in capsys.readouterr().err
+    # positioning refuses what it cannot do instead of ignoring it
+    for argv, why in ((['--duration', '5'], 'does not take --duration'),
+                      (['--real-time-factor', '2', '--conditions', 'a'],
+                       'does not take --real-time-factor, --conditions'),
+                      (['--trials', '0'], '--trials must be >= 1'),
+                      (['--scene', 'moon'], "unknown scene 'moon'")):
+        assert experiment_main(['positioning', *argv, '--out', str(tmp_path / 'pos')]) == 2, argv
+        assert why in capsys.readouterr().err, argv
     # positioning without its module (issue #9) says so; None in sys.modules makes the import fail
     monkeypatch.setitem(sys.modules, 'softarm_control.positioning_experiment', None)
     import softarm_control  # an earlier test may have imported it as an attribute of the package
