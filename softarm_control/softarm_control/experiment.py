@@ -590,7 +590,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                          'instead of starting the simulated one')
     p.add_argument('--real-time-factor', type=float, default=-1.0,
                    help="simulator speed, sim s per wall s (0 = as fast as possible; default: the scene's)")
-    p.add_argument('--trial-timeout', type=float, default=60.0,
+    p.add_argument('--trial-timeout', type=float, default=None,
                    help='s a goal may take (default 60; positioning: 400 s of wall time per trial)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--duration', type=float, default=None, metavar='S',
@@ -635,7 +635,7 @@ def main(args: list[str] | None = None) -> int:
         if opts.name not in EXPERIMENTS:
             raise UsageError(f'unknown experiment {opts.name!r}; choose one of {", ".join(EXPERIMENTS)} '
                              'or "report BAGDIR"')
-        if not opts.trial_timeout > 0:
+        if opts.trial_timeout is not None and not opts.trial_timeout > 0:
             raise UsageError(f'--trial-timeout must be > 0 s, not {opts.trial_timeout}')
         if opts.name == 'positioning':
             return _positioning(opts)
@@ -651,7 +651,8 @@ def main(args: list[str] | None = None) -> int:
         return 2
     return run_experiment(RunOptions(opts.name, opts.trials, opts.seed, scene, out, opts.attach,
                                      real_time_factor=opts.real_time_factor,
-                                     trial_timeout=opts.trial_timeout, progress=not opts.no_progress,
+                                     trial_timeout=opts.trial_timeout or RunOptions.trial_timeout,
+                                     progress=not opts.no_progress,
                                      duration=opts.duration, conditions=conditions))
 
 
@@ -682,9 +683,8 @@ def _positioning(opts) -> int:
     except UsageError as exc:
         print(f'softarm_experiment: {exc}', file=sys.stderr)
         return 2
-    # --trial-timeout: the shape experiments' 60 s default is a shape goal's; a positioning
-    # trial (several re-planned moves and a turn of the stage) gets its own default unless given
-    kw = {} if opts.trial_timeout == 60.0 else {'trial_timeout': float(opts.trial_timeout)}
+    # a positioning trial (several re-planned moves and a turn of the stage) has its own default
+    kw = {} if opts.trial_timeout is None else {'trial_timeout': float(opts.trial_timeout)}
     return int(fn(trials=opts.trials, seed=0 if opts.seed is None else opts.seed, scene=scene,
                   out=out, attach=opts.attach, **kw) or 0)
 
