@@ -14,6 +14,10 @@ import yaml
 from softarm.protocols.jrk import TARGET_MAX
 
 
+#: m, the stroke when neither the file nor the caller gives one (paper Sec. 4).
+DEFAULT_STROKE = 0.0762
+
+
 class CalibrationError(ValueError):
     """A calibration that cannot be used (wrong lengths, zero span, out-of-range units)."""
 
@@ -78,7 +82,8 @@ class Calibration:
     @classmethod
     def from_yaml(cls, path: str | Path, n: int = 16, default_max_volume=None,
                   **override) -> 'Calibration':
-        """Load ``path`` (see ``config/jrk_calibration.yaml``); ``override`` replaces keys.
+        """Load ``path`` (see ``config/jrk_calibration.yaml``); ``override`` replaces keys (a
+        ``None`` or empty value does not: ``stroke=None`` keeps the file's stroke).
 
         :param default_max_volume: (N,) m³ used when neither the file nor ``override`` has
             ``max_volume``.
@@ -87,7 +92,7 @@ class Calibration:
         data.update({k: v for k, v in override.items() if v is not None and not (
             hasattr(v, '__len__') and not isinstance(v, str) and len(v) == 0)})
         mv = data.get('max_volume', default_max_volume)
-        return cls.build(float(data.get('stroke', 0.0762)), data['target_at_zero'],
+        return cls.build(float(data.get('stroke', DEFAULT_STROKE)), data['target_at_zero'],
                          data['target_at_stroke'], data.get('feedback_at_zero'),
                          data.get('feedback_at_stroke'), mv, float(data.get('bore', 0.0635)), n)
 

@@ -115,6 +115,8 @@ class JrkBusWorker:
     def __init__(self, port: PortConfig, config: BusConfig, log=None) -> None:
         if config.missed_reads_limit < 1:
             raise ValueError(f'missed_reads_limit must be >= 1, got {config.missed_reads_limit}')
+        if config.reads_per_cycle < 1:   # 0: nothing ever read, a dead controller never noticed
+            raise ValueError(f'reads_per_cycle must be >= 1, got {config.reads_per_cycle}')
         self.port_config = port
         self.config = config
         self._log = log or (lambda level, msg: None)
@@ -286,7 +288,7 @@ class JrkBusWorker:
             t = time.monotonic()
             self._wire_free = max(self._wire_free, t) + 10.0 / self.config.baud_rate * len(buf)
             rest = max(rest, self._wire_free - WRITE_LEAD - t)
-        elif k == 0:
+        elif k == 0:          # a port with no channels: nothing to read, do not spin hot
             rest = max(rest, 0.005)
         self.stats.cycles += 1
         if rest > 0:
