@@ -27,6 +27,8 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.logging import get_logger
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -34,11 +36,15 @@ from softarm_msgs.msg import CylinderCommand, CylinderState
 from std_srvs.srv import Trigger
 
 from softarm.protocols import jrk
+from softarm_ros.executors import spin_until_shutdown
 from softarm_drivers.calibration import Calibration, CalibrationError, default_max_volume
 from softarm_drivers.jrk_bus import BusConfig, JrkBusWorker, PortConfig
 
 N_CYLINDERS = 16
 NODE_NAME = 'jrk_driver'
+#: ``stroke`` parameter value meaning "the calibration file's ``stroke:`` (else its default)".
+STROKE_FROM_FILE = -1.0
+STROKE_RANGE = (0.001, 1.0)     #: m, an explicit ``stroke``
 
 
 def default_calibration_file() -> str:
@@ -102,14 +108,18 @@ class JrkDriver(LifecycleNode):
         d('crc', False, _desc('append CRC-7 to every command'))
         d('target_at_zero', [-1], _desc('Jrk target units at displacement 0 (16); [-1] = calibration file'))
         d('target_at_stroke', [-1], _desc('Jrk target units at displacement stroke (16); [-1] = file'))
-        d('stroke', 0.0762, _desc('cylinder stroke, m', fmin=0.001, fmax=1.0))
+        # the range admits the -1 sentinel; _check refuses what lies between it and STROKE_RANGE
+        d('stroke', STROKE_FROM_FILE, _desc('cylinder stroke, m; -1 = the calibration file\'s stroke '
+                                            '(0.0762 if it has none)', fmin=STROKE_FROM_FILE,
+                                            fmax=STROKE_RANGE[1]))
         d('calibration_file', '', _desc('per-cylinder calibration YAML; "" = the installed default'))
         d('max_volume', [-1.0], _desc('per-channel max volume, m^3 (16); [-1] = file, then ArmSpec'))
         d('command_timeout', 0.5, _desc('s without cylinders/command before timeout_action', fmin=0.01, fmax=3600.0))
         d('timeout_action', 'hold', _desc("'hold' the last targets or turn motors 'off'"))
         d('max_rate', 0.0, _desc('target rate limit, m/s; 0 = none', fmin=0.0, fmax=10.0))
         d('state_rate', 50.0, _desc('cylinders/state rate, Hz', fmin=1.0, fmax=1000.0))
-        d('reads_per_cycle', 4, _desc('controllers read per bus cycle (round-robin)', imin=0, imax=16))
+        # >= 1: with 0 no controller is ever read and a dead one is never noticed
+        d('reads_per_cycle', 4, _desc('controllers read per bus cycle (round-robin)', imin=1, imax=16))
         d('response_timeout', 0.02, _desc('s a controller may take to answer', fmin=0.001, fmax=1.0))
         d('missed_reads_limit', 3, _desc('unanswered reads in a row before a controller counts as '
                                          'disconnected', imin=1, imax=1000))
@@ -129,6 +139,11 @@ class JrkDriver(LifecycleNode):
         self._active = False
         self.counters = {'commands': 0, 'refused_length': 0, 'refused_nan': 0, 'clamped': 0,
                          'ignored_inactive': 0, 'timeouts': 0, 'stops': 0}
+        #: why the last configure failed (None after a success)
+        self.configure_error: str | None = None
+        #: set when an autostart configure failed: ``main`` then exits non-zero
+        self.startup_error: str | None = None
+        self._autostarting = False
         self._autostart_timer = None
         if self.get_parameter('autostart').value:
             self._autostart_timer = self.create_timer(0.0, self._autostart)
@@ -138,8 +153,20 @@ class JrkDriver(LifecycleNode):
         self._autostart_timer.cancel()
         self.destroy_timer(self._autostart_timer)
         self._autostart_timer = None
-        if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
+        self._autostarting = True
+        try:
+            ok = self.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        finally:
+            self._autostarting = False
+        if ok:
             self.trigger_activate()
+        else:   # an unconfigured driver serves nothing: let main end the process (bringup sees it)
+            self.startup_error = self.configure_error or 'configure failed'
+
+    def _configure_failed(self, msg: str) -> TransitionCallbackReturn:
+        self.configure_error = msg
+        self.get_logger().error(f'configure: {msg}' + ('; autostart: exiting' if self._autostarting else ''))
+        return TransitionCallbackReturn.FAILURE
 
     def _read_config(self) -> JrkDriverConfig:
         g = lambda n: self.get_parameter(n).value  # noqa: E731
@@ -158,12 +185,20 @@ class JrkDriver(LifecycleNode):
             reconnect_backoff_max=float(g('reconnect_backoff_max')))
 
     def _check(self, c: JrkDriverConfig) -> None:
+        if c.stroke != STROKE_FROM_FILE and not STROKE_RANGE[0] <= c.stroke <= STROKE_RANGE[1]:
+            raise ValueError(f'stroke must be {STROKE_FROM_FILE:g} (from the calibration file) or '
+                             f'{STROKE_RANGE[0]}..{STROKE_RANGE[1]} m, got {c.stroke}')
+        if c.reads_per_cycle < 1:
+            raise ValueError(f'reads_per_cycle must be >= 1, got {c.reads_per_cycle}')
         if c.protocol not in ('g2', 'legacy'):
             raise ValueError(f"protocol must be 'g2' or 'legacy', got {c.protocol!r}")
         if c.timeout_action not in ('hold', 'off'):
             raise ValueError(f"timeout_action must be 'hold' or 'off', got {c.timeout_action!r}")
         if c.ports and len(c.ports) != N_CYLINDERS:
             raise ValueError(f'ports needs {N_CYLINDERS} entries, got {len(c.ports)}')
+        dup = sorted({p for p in c.ports if c.ports.count(p) > 1})
+        if dup:   # two workers on one port would interleave their bytes
+            raise ValueError(f'ports has duplicate entries {dup}: one port per controller')
         if not c.ports:
             if len(c.device_numbers) != N_CYLINDERS:
                 raise ValueError(f'device_numbers needs {N_CYLINDERS} entries, got {len(c.device_numbers)}')
@@ -178,12 +213,11 @@ class JrkDriver(LifecycleNode):
             mv = c.max_volume or None
             cal = Calibration.from_yaml(
                 c.calibration_file, N_CYLINDERS, default_max_volume=default_max_volume(N_CYLINDERS),
-                stroke=c.stroke, target_at_zero=list(c.target_at_zero) or None,
+                stroke=None if c.stroke == STROKE_FROM_FILE else c.stroke, target_at_zero=list(c.target_at_zero) or None,
                 target_at_stroke=list(c.target_at_stroke) or None,
                 **({'max_volume': list(mv)} if mv else {}))
         except (ValueError, CalibrationError, OSError, KeyError) as e:
-            self.get_logger().error(f'configure: {e}')
-            return TransitionCallbackReturn.FAILURE
+            return self._configure_failed(f"calibration file has no {e}" if isinstance(e, KeyError) else str(e))
         self.config, self.calibration = c, cal
         rates = None
         if c.max_rate > 0:
@@ -204,8 +238,7 @@ class JrkDriver(LifecycleNode):
         except Exception as e:  # noqa: BLE001 - pyserial raises SerialException, OSError, ValueError
             for w in workers:
                 w.stop()
-            self.get_logger().error(f'configure: cannot open {e}')
-            return TransitionCallbackReturn.FAILURE
+            return self._configure_failed(f'cannot open {e}')
         missing = []
         for w in workers:
             try:
@@ -228,6 +261,7 @@ class JrkDriver(LifecycleNode):
                         self.create_timer(min(0.05, c.command_timeout / 4), self._watchdog)]
         for w in workers:
             w.start()
+        self.configure_error = None
         self.get_logger().info(
             f'configured: {len(workers)} port(s), protocol {c.protocol}, {N_CYLINDERS - len(missing)}'
             f'/{N_CYLINDERS} controllers answering')
@@ -436,14 +470,22 @@ def make_node(**node_kwargs) -> JrkDriver:
     return JrkDriver(**node_kwargs)
 
 
-def main(args=None) -> None:
+def main(args=None) -> int:
+    """Spin the driver; 2 if a parameter is refused or an autostart configure fails."""
     rclpy.init(args=args)
     node = None
+    rc = 0
     try:
         node = make_node()
+        # single-threaded is enough: every callback is short (serial I/O is on the bus threads)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spin_until_shutdown(executor, node.context, stop=lambda: node.startup_error is not None)
+        if node.startup_error is not None:
+            rc = 2       # configure already logged why (one line)
+    except ParameterException as e:  # a value outside its descriptor's range or of the wrong type
+        get_logger(NODE_NAME).error(f'refusing the parameters: {e}')
+        rc = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except _rclpy.RCLError:
@@ -453,7 +495,8 @@ def main(args=None) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return rc
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())
