@@ -27,6 +27,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.exceptions import ParameterException
+from rclpy.logging import get_logger
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from softarm_msgs.action import RotateStage
@@ -34,12 +36,18 @@ from softarm_msgs.msg import StageState
 from std_srvs.srv import Trigger
 
 from softarm.protocols import tic
-from softarm_ros.executors import MultiThreadedExecutor
+from softarm_ros.executors import MultiThreadedExecutor, spin_until_shutdown
 from softarm_drivers.tic_link import TicLink, TicLinkConfig
 
 NODE_NAME = 'rotary_stage'
 #: "Set step mode" code per microsteps per full step (Tic guide Sec. 8).
 STEP_MODE_CODE = {1: 0, 2: 1, 4: 2, 8: 3, 16: 4, 32: 5, 64: 7, 128: 8, 256: 9}
+# The Tic's ranges (Tic user's guide, pololu.com/docs/0J71, Sec. 8 "Command reference": "Set max
+# speed", "Set max acceleration" / "Set max deceleration", "Set target position"):
+TIC_MAX_SPEED = 500_000_000        #: microsteps per 10 000 s (0..500 000 000)
+TIC_MAX_ACCEL_MIN = 100            #: microsteps per 100 s²; the Tic takes 1..99 as 100
+TIC_MAX_ACCEL = 2_147_483_647      #: microsteps per 100 s² (100..0x7FFF FFFF), decel the same
+TIC_POSITION_MIN, TIC_POSITION_MAX = -2**31, 2**31 - 1   #: microsteps, signed 32-bit
 
 
 @dataclass(frozen=True)
@@ -69,6 +77,28 @@ class RotaryStageConfig:
 
     def to_microsteps(self, angle: float) -> int:
         return int(round((angle - self.zero_offset) * self.microsteps_per_rad))
+
+    def position_in_range(self, angle: float) -> bool:
+        """Whether ``angle`` is a Tic target position (signed 32 bits; beyond it wraps)."""
+        u = (angle - self.zero_offset) * self.microsteps_per_rad   # float: inf never reaches int()
+        return math.isfinite(u) and TIC_POSITION_MIN <= round(u) <= TIC_POSITION_MAX
+
+    def tic_speed(self) -> int:
+        """``max_speed`` in the Tic's units; :raises ValueError: outside the Tic's range."""
+        speed = round(self.max_speed * self.microsteps_per_rad * tic.SPEED_UNITS_PER_S)
+        if not 1 <= speed <= TIC_MAX_SPEED:
+            raise ValueError(f'max_speed {self.max_speed} rad/s is {speed} microsteps per 10 000 s, outside '
+                             f"the Tic's 1..{TIC_MAX_SPEED} (microsteps × steps_per_revolution × gear_ratio "
+                             'too large or too small for it)')
+        return speed
+
+    def tic_accel(self) -> int:
+        """``max_acceleration`` in the Tic's units; :raises ValueError: above the Tic's range."""
+        accel = round(self.max_acceleration * self.microsteps_per_rad * tic.ACCEL_UNITS_PER_S2)
+        if accel > TIC_MAX_ACCEL:
+            raise ValueError(f'max_acceleration {self.max_acceleration} rad/s^2 is {accel} microsteps per '
+                             f"100 s^2, above the Tic's {TIC_MAX_ACCEL}")
+        return max(TIC_MAX_ACCEL_MIN, accel)   # below 100 the Tic uses 100 anyway: send what it does
 
     def to_angle(self, microsteps: float) -> float:
         return microsteps / self.microsteps_per_rad + self.zero_offset
@@ -117,6 +147,11 @@ class RotaryStage(LifecycleNode):
         self._goal_seq = 0
         self._setup: list[bytes] = []
         self._homing_poll: int | None = None
+        #: why the last configure failed (None after a success)
+        self.configure_error: str | None = None
+        #: set when an autostart configure failed: ``main`` then exits non-zero
+        self.startup_error: str | None = None
+        self._autostarting = False
         self._autostart_timer = None
         if self.get_parameter('autostart').value:
             self._autostart_timer = self.create_timer(0.0, self._autostart)
@@ -124,8 +159,20 @@ class RotaryStage(LifecycleNode):
     def _autostart(self) -> None:
         self._autostart_timer.cancel()
         self.destroy_timer(self._autostart_timer)
-        if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
+        self._autostarting = True
+        try:
+            ok = self.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        finally:
+            self._autostarting = False
+        if ok:
             self.trigger_activate()
+        else:   # an unconfigured stage serves nothing: let main end the process (bringup sees it)
+            self.startup_error = self.configure_error or 'configure failed'
+
+    def _configure_failed(self, msg: str) -> TransitionCallbackReturn:
+        self.configure_error = msg
+        self.get_logger().error(f'configure: {msg}' + ('; autostart: exiting' if self._autostarting else ''))
+        return TransitionCallbackReturn.FAILURE
 
     # -- lifecycle ----------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -142,21 +189,19 @@ class RotaryStage(LifecycleNode):
                 raise ValueError(f'microsteps must be one of {sorted(STEP_MODE_CODE)}')
             if c.homing not in ('none', 'zero_here', 'forward', 'reverse'):
                 raise ValueError(f'homing must be none, zero_here, forward or reverse, got {c.homing!r}')
+            speed, accel = c.tic_speed(), c.tic_accel()   # before the port opens: nothing to undo
         except ValueError as e:
-            self.get_logger().error(f'configure: {e}')
-            return TransitionCallbackReturn.FAILURE
+            return self._configure_failed(str(e))
         link = TicLink(TicLinkConfig(c.port, c.baud_rate, None if c.device_number < 0 else c.device_number,
                                      c.crc, c.poll_period, c.response_timeout), self._link_log)
         try:
             link.open()
         except Exception as e:  # noqa: BLE001 - SerialException, OSError, ValueError from pyserial
-            self.get_logger().error(f'configure: cannot open {c.port}: {e}')
-            return TransitionCallbackReturn.FAILURE
+            return self._configure_failed(f'cannot open {c.port}: {e}')
         if not link.probe():
             self.get_logger().warning(f'configure: the Tic on {c.port} did not answer; retrying')
         self.config, self.link = c, link
-        speed = int(round(c.max_speed * c.microsteps_per_rad * tic.SPEED_UNITS_PER_S))
-        accel = max(1, int(round(c.max_acceleration * c.microsteps_per_rad * tic.ACCEL_UNITS_PER_S2)))
+        self.configure_error = None
         self._setup = [link.cmd(tic.Cmd.SET_STEP_MODE, STEP_MODE_CODE[c.microsteps]),
                        link.cmd(tic.Cmd.SET_MAX_SPEED, speed),
                        link.cmd(tic.Cmd.SET_MAX_ACCELERATION, accel),
@@ -261,6 +306,11 @@ class RotaryStage(LifecycleNode):
             return GoalResponse.REJECT
         if not math.isfinite(goal.angle):
             self.get_logger().warning('stage/rotate rejected: non-finite angle')
+            return GoalResponse.REJECT
+        if not self.config.position_in_range(goal.angle):
+            self.get_logger().warning(f'stage/rotate rejected: angle {goal.angle} rad is beyond the Tic\'s '
+                                      f'32-bit target position (±{TIC_POSITION_MAX / self.config.microsteps_per_rad:.6g} '
+                                      'rad from zero_offset)')
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
@@ -374,21 +424,29 @@ def make_node(**node_kwargs) -> RotaryStage:
     return RotaryStage(**node_kwargs)
 
 
-def main(args=None) -> None:
+def main(args=None) -> int:
+    """Spin the stage; 2 if a parameter is refused or an autostart configure fails."""
     rclpy.init(args=args)
     node = None
+    rc = 0
     try:
         node = make_node()
         executor = MultiThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spin_until_shutdown(executor, node.context, stop=lambda: node.startup_error is not None)
+        if node.startup_error is not None:
+            rc = 2       # configure already logged why (one line)
+    except ParameterException as e:  # a value outside its descriptor's range or of the wrong type
+        get_logger(NODE_NAME).error(f'refusing the parameters: {e}')
+        rc = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return rc
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())
