@@ -2,7 +2,9 @@
 
 Lifecycle node. ``configure`` opens the port(s) and checks that every controller answers (one
 that does not is reported, the others carry on); ``activate`` starts commanding; ``deactivate``
-turns every motor off; ``cleanup`` closes the ports. Serial I/O runs on one thread per port
+turns every motor off; ``cleanup`` closes the ports. With ``autostart`` a configure that fails
+ends the process (status 2, one error line saying why): an unconfigured driver serves nothing.
+Serial I/O runs on one thread per port
 (:mod:`softarm_drivers.jrk_bus`); callbacks only hand targets over and take snapshots.
 
 Topics: subscribes ``cylinders/command`` (``CylinderCommand``, piston displacement m, 16 values);
@@ -37,7 +39,7 @@ from std_srvs.srv import Trigger
 
 from softarm.protocols import jrk
 from softarm_ros.executors import spin_until_shutdown
-from softarm_drivers.calibration import Calibration, CalibrationError, default_max_volume
+from softarm_drivers.calibration import DEFAULT_STROKE, Calibration, CalibrationError, default_max_volume
 from softarm_drivers.jrk_bus import BusConfig, JrkBusWorker, PortConfig
 
 N_CYLINDERS = 16
@@ -109,8 +111,8 @@ class JrkDriver(LifecycleNode):
         d('target_at_zero', [-1], _desc('Jrk target units at displacement 0 (16); [-1] = calibration file'))
         d('target_at_stroke', [-1], _desc('Jrk target units at displacement stroke (16); [-1] = file'))
         # the range admits the -1 sentinel; _check refuses what lies between it and STROKE_RANGE
-        d('stroke', STROKE_FROM_FILE, _desc('cylinder stroke, m; -1 = the calibration file\'s stroke '
-                                            '(0.0762 if it has none)', fmin=STROKE_FROM_FILE,
+        d('stroke', STROKE_FROM_FILE, _desc(f"cylinder stroke, m; -1 = the calibration file's stroke "
+                                            f'({DEFAULT_STROKE} if it has none)', fmin=STROKE_FROM_FILE,
                                             fmax=STROKE_RANGE[1]))
         d('calibration_file', '', _desc('per-cylinder calibration YAML; "" = the installed default'))
         d('max_volume', [-1.0], _desc('per-channel max volume, m^3 (16); [-1] = file, then ArmSpec'))
@@ -213,7 +215,8 @@ class JrkDriver(LifecycleNode):
             mv = c.max_volume or None
             cal = Calibration.from_yaml(
                 c.calibration_file, N_CYLINDERS, default_max_volume=default_max_volume(N_CYLINDERS),
-                stroke=None if c.stroke == STROKE_FROM_FILE else c.stroke, target_at_zero=list(c.target_at_zero) or None,
+                stroke=None if c.stroke == STROKE_FROM_FILE else c.stroke,   # None: the file's
+                target_at_zero=list(c.target_at_zero) or None,
                 target_at_stroke=list(c.target_at_stroke) or None,
                 **({'max_volume': list(mv)} if mv else {}))
         except (ValueError, CalibrationError, OSError, KeyError) as e:

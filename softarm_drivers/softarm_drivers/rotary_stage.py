@@ -5,7 +5,9 @@ speed and acceleration; ``activate`` exits safe start, energizes and zeroes the 
 ``none`` keeps the Tic's position, ``zero_here`` declares the present position γ = ``zero_offset``,
 ``forward`` / ``reverse`` run the Tic's homing procedure toward that limit switch); while
 energized the serial thread sends "Reset command timeout" every poll; ``deactivate`` halts, holds
-and de-energizes; ``cleanup`` closes the port.
+and de-energizes; ``cleanup`` closes the port. With ``autostart`` a configure that fails ends the
+process (status 2, one error line saying why). Max speed and acceleration outside the Tic's
+ranges fail configure; goals beyond its 32-bit target position are rejected.
 
 Interfaces: action ``stage/rotate`` (``RotateStage``: goal angle rad, feedback angle, cancel =
 halt and hold), topic ``stage/state`` (``StageState`` at ``state_rate``), service ``stage/stop``
@@ -308,9 +310,9 @@ class RotaryStage(LifecycleNode):
             self.get_logger().warning('stage/rotate rejected: non-finite angle')
             return GoalResponse.REJECT
         if not self.config.position_in_range(goal.angle):
-            self.get_logger().warning(f'stage/rotate rejected: angle {goal.angle} rad is beyond the Tic\'s '
-                                      f'32-bit target position (±{TIC_POSITION_MAX / self.config.microsteps_per_rad:.6g} '
-                                      'rad from zero_offset)')
+            reach = TIC_POSITION_MAX / self.config.microsteps_per_rad
+            self.get_logger().warning(f"stage/rotate rejected: angle {goal.angle} rad is beyond the Tic's "
+                                      f'32-bit target position (±{reach:.6g} rad from zero_offset)')
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
