@@ -49,6 +49,18 @@ def test_cli_rejects_unknown_mode_config_at_once(processes, executable, tmp_path
     assert 'needs a mapping "modes"' in proc.output()
 
 
+@pytest.mark.system
+@pytest.mark.parametrize('composed', [True, False], ids=['composed', 'processes'])
+def test_a_driver_that_cannot_start_ends_the_graph(processes, executable, composed):
+    # a bad protocol fails jrk_driver's configure: a graph whose driver serves no cylinders/stop
+    # must not look alive
+    cmd = [str(executable('softarm_control', 'softarm_bringup')), '--mode', 'hardware',
+           '--param', 'jrk_driver.protocol:=G2'] + ([] if composed else ['--processes'])
+    proc = processes.start(cmd)
+    assert proc.popen.wait(60) != 0, proc.output()
+    assert "protocol must be 'g2' or 'legacy'" in proc.output()
+
+
 def _live_node_names(cfg):
     return {n.executable for n in cfg.nodes if not n.is_placeholder() and n.is_composable()}
 

@@ -235,6 +235,14 @@ class ProcessGraph:
                 raise BringupError(f'{entry.spec} did not serve {link} (exit {proc.poll()}):\n{text}')
             time.sleep(0.05)
 
+    def log_tail(self, spec: str, lines: int = 5) -> str:
+        """The last ``lines`` lines of the output of process ``spec`` (``PACKAGE/EXECUTABLE``)."""
+        path = self.log_dir / f'{spec.split("/")[-1]}.log'
+        try:
+            return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
+        except OSError as exc:
+            return f'(no log: {exc})'
+
     def poll(self) -> dict[str, int]:
         """Exit codes of the processes that have ended."""
         return {k: p.returncode for k, p in self.procs.items() if p.poll() is not None}
@@ -335,6 +343,14 @@ def run_composed(cfg: GraphConfig, log_dir: Path, stop_event: threading.Event) -
                 _log('ERROR: executor stopped unexpectedly')
                 status = 1
                 break
+            # a node whose autostart failed serves nothing (a driver without its stop service):
+            # end the graph, as its own process would have ended
+            failed = [(n.get_name(), n.startup_error) for n in made if getattr(n, 'startup_error', None)]
+            if failed:
+                for name, why in failed:
+                    _log(f'ERROR: {name} did not start: {why}')
+                status = 1
+                break
     except Exception as exc:  # noqa: BLE001 - report which node failed, then shut down cleanly
         _log(f'ERROR: {exc!r}')
         status = 1
@@ -403,6 +419,8 @@ def main(args: list[str] | None = None) -> int:
             ended = graph.poll()
             if ended:
                 _log(f'ERROR: ended unexpectedly: {ended}; shutting down')
+                for spec in ended:   # why, without making the user open the log directory
+                    _log(f'last lines of {spec}:\n{graph.log_tail(spec)}')
                 status = 1
                 break
         graph.stop()
