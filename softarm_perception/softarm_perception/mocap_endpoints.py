@@ -22,9 +22,17 @@ Positions pass through ``base_calibration`` (YAML, Motive → ``arm_base``; see
 :mod:`softarm.mocap_calibration`); poses already in ``frame_id`` are taken as they are.
 Malformed, truncated, oversized or unsupported datagrams are counted on ``/diagnostics`` and
 dropped; no frame for ``stream_timeout`` s raises an ERROR there.
+
+``local_address`` ``''`` (the default) picks the interface itself: loopback for a loopback
+``server_address``, else the address the kernel routes to the server from. A socket bound to
+loopback cannot send to another host (EINVAL), so that pair is refused on configure. With
+``autostart`` a configure that fails ends the process with status 2 (one error line).
 """
 from __future__ import annotations
 
+import ipaddress
+import math
+import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -33,12 +41,14 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import qos_profile_sensor_data
 from softarm_msgs.msg import SegmentEndpoints
+from softarm_ros.executors import spin_until_shutdown
 
 from softarm.protocols import natnet as nn
 
@@ -47,6 +57,59 @@ from softarm_perception.conversions import (EndpointsMessage, diagnostic_status,
 from softarm_perception.natnet_client import ClientConfig, EndpointMap, FrameSummary, NatNetClient
 
 NODE_NAME = 'mocap_endpoints'
+
+#: (min, max) of the numeric parameters: descriptor ranges (rclpy refuses an override outside them
+#: when the node is made) and checked again on configure. Outside them a port overflowed
+#: ``sendto`` (OverflowError, which killed the client thread), a 0 s diagnostics timer busy-looped
+#: and a packet size <= 0 dropped every datagram. ``data_port`` 0 = the one the server names.
+RANGES: dict[str, tuple[float, float]] = {
+    'command_port': (1, 65535), 'data_port': (0, 65535), 'max_packet_size': (1, 65507),
+    'stream_timeout': (0.001, 3600.0), 'pose_timeout': (0.001, 60.0), 'diagnostics_period': (0.01, 60.0)}
+
+
+def check_range(name: str, value) -> None:
+    """:raises ValueError: ``value`` of parameter ``name`` is outside :data:`RANGES` (or NaN)."""
+    lo, hi = RANGES[name]
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f'{name} must be in [{lo}, {hi}], got {value!r}')
+
+
+def resolve_local_address(server_address: str, local_address: str, command_port: int) -> str:
+    """The address to bind the client's sockets to (and join multicast on).
+
+    ``local_address`` ``''`` = automatic: ``127.0.0.1`` for a loopback server, else the source
+    address of the kernel's route to the server (``connect`` + ``getsockname`` on a UDP socket:
+    no packet is sent).
+
+    :raises ValueError: the server does not resolve, has no route, or ``local_address`` is
+        loopback while the server is not (every send would fail with EINVAL).
+    """
+    if not server_address:
+        raise ValueError('server_address is empty (the Motive host address)')
+    try:
+        server_ip = socket.gethostbyname(server_address)
+    except OSError as exc:
+        raise ValueError(f'server_address {server_address!r} does not resolve: {exc}') from None
+    server_loopback = ipaddress.ip_address(server_ip).is_loopback
+    if local_address:
+        try:
+            local_ip = socket.gethostbyname(local_address)
+        except OSError as exc:
+            raise ValueError(f'local_address {local_address!r} does not resolve: {exc}') from None
+        if ipaddress.ip_address(local_ip).is_loopback and not server_loopback:
+            raise ValueError(f'local_address {local_address} is loopback but server_address {server_address} is '
+                             'not: a loopback-bound socket cannot send to another host (EINVAL); set '
+                             'local_address to this host\'s interface towards Motive, or "" (automatic)')
+        return local_address
+    if server_loopback:
+        return '127.0.0.1'
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect((server_ip, command_port))
+            return s.getsockname()[0]
+        except OSError as exc:
+            raise ValueError(f'no route to server_address {server_address}: {exc}; '
+                             'set local_address to the interface towards Motive') from None
 
 
 @dataclass(frozen=True)
@@ -65,8 +128,15 @@ class MocapConfig:
     diagnostics_period: float
 
 
-def _desc(text: str, read_only: bool = True, **kw) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=read_only, **kw)
+def _desc(text: str, read_only: bool = True, range_of: str | None = None, **kw) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text, read_only=read_only, **kw)
+    if range_of is not None:
+        lo, hi = RANGES[range_of]
+        if isinstance(lo, int) and isinstance(hi, int):
+            d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
 
 
 class MocapEndpoints(LifecycleNode):
@@ -79,10 +149,12 @@ class MocapEndpoints(LifecycleNode):
         d('autostart', True, _desc('configure and activate on start'))
         d('source', 'natnet', _desc('natnet | pose_topics'))
         d('server_address', '127.0.0.1', _desc('Motive host address (command port)'))
-        d('local_address', '127.0.0.1', _desc('address of this host\'s interface to Motive'))
+        d('local_address', '', _desc('address of this host\'s interface to Motive ("" = automatic: loopback '
+                                     'for a loopback server, else the routed interface)'))
         d('multicast_group', nn.DEFAULT_MULTICAST_GROUP, _desc('NatNet data multicast group'))
-        d('command_port', nn.DEFAULT_COMMAND_PORT, _desc('NatNet command port'))
-        d('data_port', nn.DEFAULT_DATA_PORT, _desc('NatNet data port (multicast)'))
+        d('command_port', nn.DEFAULT_COMMAND_PORT, _desc('NatNet command port', range_of='command_port'))
+        d('data_port', nn.DEFAULT_DATA_PORT, _desc('NatNet data port (multicast; 0 = as the server says)',
+                                                   range_of='data_port'))
         d('connection_type', 'auto', _desc('auto (as the server says) | multicast | unicast'))
         d('natnet_version', '', _desc('force the stream version (e.g. 3.0); "" = as the server says',
                                       dynamic_typing=True))
@@ -92,11 +164,13 @@ class MocapEndpoints(LifecycleNode):
         d('base_calibration', '', _desc('YAML Motive -> arm_base calibration ("" = identity)'))
         d('frame_id', 'arm_base', _desc('frame of the published endpoints'))
         d('time_source', 'latency', _desc('latency (receive time - NatNet latency) | receive'))
-        d('stream_timeout', 0.5, _desc('no frame for this long is an error on /diagnostics, s'))
-        d('pose_timeout', 0.05, _desc('pose_topics: wait this long for the other topics, s'))
-        d('max_packet_size', 65507, _desc('datagrams longer than this are dropped as oversized, bytes'))
+        d('stream_timeout', 0.5, _desc('no frame for this long is an error on /diagnostics, s',
+                                       range_of='stream_timeout'))
+        d('pose_timeout', 0.05, _desc('pose_topics: wait this long for the other topics, s', range_of='pose_timeout'))
+        d('max_packet_size', 65507, _desc('datagrams longer than this are dropped as oversized, bytes',
+                                          range_of='max_packet_size'))
         d('strict_packet_length', True, _desc('drop datagrams longer than their header declares'))
-        d('diagnostics_period', 1.0, _desc('period of /diagnostics, s'))
+        d('diagnostics_period', 1.0, _desc('period of /diagnostics, s', range_of='diagnostics_period'))
         self.config: MocapConfig | None = None
         self._client: NatNetClient | None = None
         self._map: EndpointMap | None = None
@@ -114,13 +188,24 @@ class MocapEndpoints(LifecycleNode):
         self.last_latency = 0.0
         self.pose_counts = {'assembled': 0, 'partial': 0}
         self._event_log: list[str] = []
+        #: why autostart's configure (or activate) failed; main() then ends the process
+        self.startup_error: str | None = None
+        self._configure_error: str | None = None
         if self.get_parameter('autostart').value:
             self._autostart_timer = self.create_timer(0.0, self._autostart)
 
     def _autostart(self) -> None:
         self.destroy_timer(self._autostart_timer)
-        if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
-            self.trigger_activate()
+        self._configure_error = None
+        result = self.trigger_configure()
+        if result != TransitionCallbackReturn.SUCCESS:
+            # already logged by on_configure (or by rclpy for an exception): main() only exits
+            self.startup_error = self._configure_error or f'configure ended with {result.name}'
+            return
+        result = self.trigger_activate()
+        if result != TransitionCallbackReturn.SUCCESS:
+            self.startup_error = f'activate ended with {result.name}'
+            self.get_logger().error(self.startup_error)
 
     def _read_config(self) -> MocapConfig:
         g = lambda name: self.get_parameter(name).value  # noqa: E731
@@ -136,7 +221,12 @@ class MocapEndpoints(LifecycleNode):
         ts = g('time_source')
         if ts not in ('latency', 'receive'):
             raise ValueError(f'time_source must be latency or receive, got {ts!r}')
-        client = ClientConfig(server_address=g('server_address'), local_address=g('local_address'),
+        for name in RANGES:
+            check_range(name, g(name))
+        local = g('local_address')
+        if source == 'natnet':
+            local = resolve_local_address(g('server_address'), local, int(g('command_port')))
+        client = ClientConfig(server_address=g('server_address'), local_address=local,
                               multicast_group=g('multicast_group'), command_port=int(g('command_port')),
                               data_port=int(g('data_port')), connection_type=conn,
                               natnet_version=version, max_packet_size=int(g('max_packet_size')),
@@ -161,7 +251,8 @@ class MocapEndpoints(LifecycleNode):
                          else BaseCalibration.identity())
             self._map = EndpointMap(cfg.rigid_bodies) if cfg.source == 'natnet' else None
         except (ValueError, OSError, CalibrationError) as exc:
-            self.get_logger().error(f'configure failed: {exc}')
+            self._configure_error = f'configure failed: {exc}'
+            self.get_logger().error(self._configure_error)
             return TransitionCallbackReturn.FAILURE
         self.config = cfg
         self._pub = self.create_lifecycle_publisher(SegmentEndpoints, 'mocap/endpoints', sensor_qos())
@@ -173,7 +264,9 @@ class MocapEndpoints(LifecycleNode):
             try:
                 self._client.start()
             except OSError as exc:
-                self.get_logger().error(f'cannot open the NatNet command socket: {exc}')
+                self._configure_error = (f'cannot open the NatNet command socket on '
+                                         f'{cfg.client.local_address}: {exc}')
+                self.get_logger().error(self._configure_error)
                 self._client = None
                 return TransitionCallbackReturn.FAILURE
         else:
@@ -327,11 +420,12 @@ class MocapEndpoints(LifecycleNode):
             c = self._client
             counts = dict(c.counts) if c is not None else {}
             for k in ('packets', 'frames', 'frames_missed', 'malformed', 'truncated', 'oversized',
-                      'unsupported', 'unexpected', 'model_definitions'):
+                      'unsupported', 'unexpected', 'model_definitions', 'send_errors'):
                 values[k] = counts.get(k, 0)
             values['dropped'] = sum(counts.get(k, 0) for k in ('malformed', 'truncated', 'oversized', 'unsupported'))
             values['latency_s'] = float(self.last_latency)
             hw = f'natnet://{cfg.client.server_address}:{cfg.client.command_port}'
+            values['local_address'] = cfg.client.local_address
             if c is not None and c.server_info is not None:
                 values['server'] = c.server_info.app_name
                 values['natnet_version'] = f'{c.version[0]}.{c.version[1]}'
@@ -344,6 +438,10 @@ class MocapEndpoints(LifecycleNode):
                 message = f'{values["dropped"]} bad datagrams dropped' if message == 'streaming' else message
             if c is None or c.server_info is None:
                 level, message = DiagnosticStatus.ERROR, 'no answer from the NatNet server'
+                if values['send_errors']:       # not a silent server: this side cannot send
+                    with self._lock:
+                        last = next((e for e in reversed(self._event_log) if e.startswith('send failed')), '')
+                    message += f' ({values["send_errors"]} sends from {cfg.client.local_address} failed: {last})'
         else:
             values.update(self.pose_counts)
             hw = 'pose_topics'
@@ -367,15 +465,26 @@ def make_node(**node_kwargs) -> MocapEndpoints:
 
 
 def main(args=None) -> int:
+    """Run the node; 2 when its parameters are refused or autostart's configure fails (the
+    reason logged as one error line), as a driver does, rather than staying up unconfigured."""
     rclpy.init(args=args)
     node = None
+    rc = 0
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except (ParameterException, ValueError) as exc:   # e.g. a parameter outside its range
+            rclpy.logging.get_logger(NODE_NAME).error(f'refusing the parameters: {exc}')
+            return 2
         # The hot path runs on the client's own thread, not on the executor, which carries only
-        # the diagnostics timer and the services. Not rclpy's EventsExecutor: its spin() (what
-        # rclpy.spin runs) keeps a core busy here (96 % at 360 Hz, bench_perception), and the
-        # NatNet thread then waits for the GIL.
-        rclpy.spin(node)
+        # the diagnostics timer and the services. Not rclpy's EventsExecutor: its spin() keeps a
+        # core busy here (96 % at 360 Hz, bench_perception), and the NatNet thread then waits
+        # for the GIL. The classic executor, one spin_once at a time, as rclpy.spin ran it.
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_until_shutdown(executor, node.context, stop=lambda: node.startup_error is not None)
+        if node.startup_error is not None:
+            rc = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -383,7 +492,7 @@ def main(args=None) -> int:
             node._teardown()
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return rc
 
 
 if __name__ == '__main__':
