@@ -7,7 +7,9 @@ only decides which frames are believed.
 
 Rules, per frame:
 
-1. Any endpoint not valid, or a wrong count → the frame is not used (``reason='occluded'``).
+1. Any endpoint not valid → the frame is not used (``reason='occluded'``); a frame with another
+   number of endpoints (or flags) than the arm has segments → not used (``'endpoint count'``,
+   counted in ``wrong_count``, the count seen in :attr:`StateEstimatorCore.last_wrong_count`).
 2. ``single_seg_inv_kin`` refuses the data (``ValueError``) → not used (``'inverse kinematics'``).
 3. A segment's implied arc length departs from its reference length by more than
    ``outlier_fraction`` of it → not used, counted (``'outlier'``).
@@ -48,6 +50,13 @@ class EstimatorConfig:
     theta0: float = THETA0_HANGING
     passive_lengths: tuple[float, ...] | None = None
 
+    def __post_init__(self) -> None:
+        # a length <= 0 (or NaN) makes every frame an outlier: refuse it where it is given
+        for i, x in enumerate(self.reference_lengths):
+            if not (math.isfinite(x) and x > 0.0):
+                raise ValueError(f'reference_lengths must all be > 0 m, entry {i + 1} of '
+                                 f'{list(self.reference_lengths)} is {x!r}')
+
     @property
     def n_segments(self) -> int:
         return len(self.reference_lengths)
@@ -79,6 +88,8 @@ class StateEstimatorCore:
         self.config = config
         self.counts: Counter = Counter()
         self.last_out_of_plane = np.zeros(0)
+        #: (endpoints, valid flags) of the last frame whose count was not the arm's, else None
+        self.last_wrong_count: tuple[int, int] | None = None
         self._good: Estimate | None = None
         self._good_t: float | None = None
         self._filt_t: float | None = None
@@ -99,6 +110,9 @@ class StateEstimatorCore:
         v = np.asarray(valid, dtype=bool)
         n = cfg.n_segments
         if p.shape != (n, 3) or v.shape != (n,) or not v.all() or not np.all(np.isfinite(p)):
+            if p.shape != (n, 3) or v.shape != (n,):     # (only on this bad path: the good one pays nothing)
+                self.last_wrong_count = (len(p) if p.ndim else 0, len(v) if v.ndim else 0)
+                return self._reject('endpoint count', t)
             return self._reject('occluded', t)
         try:
             kappa, lengths, thetas = single_seg_inv_kin(to_sagittal(p, gamma), cfg.theta0,
@@ -134,7 +148,7 @@ class StateEstimatorCore:
     def _reject(self, reason: str, t: float) -> Estimate:
         cfg = self.config
         key = {'occluded': 'occluded', 'inverse kinematics': 'inverse_kinematics_failures',
-               'outlier': 'outliers'}[reason]
+               'outlier': 'outliers', 'endpoint count': 'wrong_count'}[reason]
         self.counts[key] += 1
         good = self._good
         if good is None:

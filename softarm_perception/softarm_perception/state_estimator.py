@@ -13,10 +13,17 @@ holds) or, with ``hold_last_good``, the last good state with its ``age`` up to `
 Optional first-order low-pass (``filter_cutoff`` Hz; its delay 1/(2π f_c) is on ``/diagnostics``).
 The out-of-plane residual of the endpoints (segment twist) is published in ``arm/state`` and on
 ``/diagnostics``, with a warning above ``twist_warning`` m. Rules: :mod:`.estimator_core`.
+
+``/diagnostics`` is an ERROR while frames carry another number of endpoints than the arm has
+segments (every one of them is refused; logged once), and while frames arrive but none has been
+good for ``good_frame_timeout`` s. Both are judged on the counters at each diagnostics tick, so
+the per-frame path pays nothing for them. Parameters that cannot work (``reference_lengths``
+<= 0, values outside their ranges) end the process at start with status 2 and one error line.
 """
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +31,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -48,6 +56,7 @@ class StateEstimatorParams:
     diagnostics_period: float
     frame_id: str
     plane_angle: float = 0.0
+    good_frame_timeout: float = 1.0
 
 
 def _desc(text: str, lo: float | None = None, hi: float | None = None) -> ParameterDescriptor:
@@ -81,12 +90,19 @@ class StateEstimator(Node):
                                     -math.pi, math.pi))
         d('stage_timeout', 1.0, _desc('stage/state older than this is a warning, s', 0.0, 3600.0))
         d('diagnostics_period', 1.0, _desc('period of /diagnostics, s', 0.01, 60.0))
+        d('good_frame_timeout', 1.0, _desc('frames arriving but none good for this long is an error on '
+                                           '/diagnostics, s', 0.01, 3600.0))
         d('frame_id', 'arm_base', _desc('frame of arm/state'))
         self.params = self._read_params()
         self.core = StateEstimatorCore(self.params.estimator)
         self._gamma = self.params.gamma_default
         self._stage_seen: float | None = None
         self.published = 0
+        # the counters at the last /diagnostics tick, and since when no good frame came although
+        # frames did (judged per tick: nothing on the per-frame path)
+        self._tick_counts: dict[str, int] = {}
+        self._good_or_idle_t = time.monotonic()
+        self._count_logged = False
         self._pub = self.create_publisher(ArmState, 'arm/state', 100)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._out = ArmStateMessage(self.params.frame_id)
@@ -112,7 +128,8 @@ class StateEstimator(Node):
                               float(g('filter_cutoff')), float(g('twist_warning')),
                               passive_lengths=tuple(float(x) for x in spec.passive_lengths) if passive else None)
         return StateEstimatorParams(est, float(g('gamma_default')), float(g('stage_timeout')),
-                                    float(g('diagnostics_period')), g('frame_id'), float(g('plane_angle')))
+                                    float(g('diagnostics_period')), g('frame_id'), float(g('plane_angle')),
+                                    float(g('good_frame_timeout')))
 
     def _on_stage(self, msg: StageState) -> None:
         if math.isfinite(msg.angle):
@@ -146,6 +163,12 @@ class StateEstimator(Node):
                   'outlier_fraction': cfg.outlier_fraction}
         for i, x in enumerate(oop):
             values[f'out_of_plane_{i + 1}_m'] = float(x)
+        values['wrong_count'] = c['wrong_count']
+        values['segments'] = cfg.n_segments
+        since = {k: c[k] - self._tick_counts.get(k, 0)
+                 for k in ('frames', 'good', 'wrong_count', 'occluded', 'outliers', 'inverse_kinematics_failures')}
+        no_good_for = time.monotonic() - self._good_or_idle_t if since['frames'] and not since['good'] else 0.0
+        values['seconds_without_good_frame'] = no_good_for
         level, message = DiagnosticStatus.OK, 'estimating'
         if twist > cfg.twist_warning:
             level, message = DiagnosticStatus.WARN, f'segment twist {twist * 1000:.1f} mm out of the sagittal plane'
@@ -154,12 +177,33 @@ class StateEstimator(Node):
             level, message = DiagnosticStatus.WARN, f'stage/state is {now - self._stage_seen:.1f} s old'
         if c['frames'] == 0:
             level, message = DiagnosticStatus.WARN, 'no mocap/endpoints yet'
+        if no_good_for >= self.params.good_frame_timeout:
+            why = ', '.join(f'{since[k]} {k.replace("_", " ")}' for k in
+                            ('occluded', 'outliers', 'inverse_kinematics_failures', 'wrong_count') if since[k])
+            level, message = DiagnosticStatus.ERROR, f'no good frame for {no_good_for:.1f} s although frames arrive'
+            message += f' ({why})' if why else ''
+        if since['wrong_count'] and self.core.last_wrong_count is not None:
+            level, message = DiagnosticStatus.ERROR, self._count_message()
         return diagnostic_status(f'{self.get_name()}: arm state', level[0], message, values)
+
+    def _count_message(self) -> str:
+        pts, flags = self.core.last_wrong_count
+        got = f'{pts} endpoints' if pts == flags else f'{pts} endpoints and {flags} valid flags'
+        return (f'mocap/endpoints carries {got} for {self.params.estimator.n_segments} segments: every frame '
+                'refused (rigid_bodies / pose_topics of mocap_endpoints against the arm_spec)')
 
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [self.diagnostics()]
+        c = self.core.counts
+        if c['wrong_count'] > self._tick_counts.get('wrong_count', 0) and not self._count_logged:
+            self._count_logged = True
+            self.get_logger().error(self._count_message())
+        frames, good = c['frames'] - self._tick_counts.get('frames', 0), c['good'] - self._tick_counts.get('good', 0)
+        if good or not frames:
+            self._good_or_idle_t = time.monotonic()
+        self._tick_counts = dict(c)
         self._diag_pub.publish(arr)
 
 
@@ -172,7 +216,11 @@ def main(args=None) -> int:
     rclpy.init(args=args)
     node = None
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except (ParameterException, ValueError) as exc:   # e.g. reference_lengths <= 0
+            rclpy.logging.get_logger(NODE_NAME).error(f'refusing the parameters: {exc}')
+            return 2
         # rclpy's EventsExecutor: half the node's CPU at 360 Hz and a third of its p99 latency
         # against the classic SingleThreadedExecutor (bench_perception); both run beside a
         # /clock with use_sim_time (test_state_estimator); the node's only timer is steady
