@@ -4,7 +4,7 @@ mocap_endpoints:
     autostart: true
     source: natnet                      # natnet | pose_topics
     server_address: 127.0.0.1           # Motive host
-    local_address: 127.0.0.1            # this host's interface towards Motive
+    local_address: ''                   # this host's interface towards Motive ('' = the one routed to it)
     multicast_group: 239.255.42.99      # NatNet default
     command_port: 1510                  # NatNet default
     data_port: 1511                     # NatNet default
