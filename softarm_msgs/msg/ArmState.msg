@@ -6,7 +6,9 @@
 #                  (arm/state) or the time the reference applies to (arm/reference).
 std_msgs/Header header
 
-# Sagittal plane angle: rotation of the arm about arm_base +z by the rotary stage, rad.
+# Sagittal plane angle: rotation of the arm's bending plane about arm_base +z, rad: the rotary
+# stage's angle plus state_estimator's plane_angle (0 unless the arm bends between two channels,
+# as the C shape's paired allocation at 45 degrees does).
 float64 gamma
 
 # Signed curvature kappa_n of each segment in the sagittal plane, 1/m. Positive kappa increases the
