@@ -98,10 +98,11 @@ class StateEstimator(Node):
         self._gamma = self.params.gamma_default
         self._stage_seen: float | None = None
         self.published = 0
-        # the counters at the last /diagnostics tick, and since when no good frame came although
-        # frames did (judged per tick: nothing on the per-frame path)
+        # the counters at the last /diagnostics tick and at the last tick that had seen a good
+        # frame, and when that was (judged per tick: nothing on the per-frame path)
         self._tick_counts: dict[str, int] = {}
-        self._good_or_idle_t = time.monotonic()
+        self._good_tick_counts: dict[str, int] = {}
+        self._good_tick_t = time.monotonic()
         self._count_logged = False
         self._pub = self.create_publisher(ArmState, 'arm/state', 100)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -165,9 +166,12 @@ class StateEstimator(Node):
             values[f'out_of_plane_{i + 1}_m'] = float(x)
         values['wrong_count'] = c['wrong_count']
         values['segments'] = cfg.n_segments
-        since = {k: c[k] - self._tick_counts.get(k, 0)
-                 for k in ('frames', 'good', 'wrong_count', 'occluded', 'outliers', 'inverse_kinematics_failures')}
-        no_good_for = time.monotonic() - self._good_or_idle_t if since['frames'] and not since['good'] else 0.0
+        keys = ('frames', 'good', 'wrong_count', 'occluded', 'outliers', 'inverse_kinematics_failures')
+        since = {k: c[k] - self._tick_counts.get(k, 0) for k in keys}            # in this tick
+        bad = {k: c[k] - self._good_tick_counts.get(k, 0) for k in keys}         # since the last good tick
+        # frames came after the last good one and none was good; a tick without frames in between
+        # (a pause, or a late timer on a loaded machine) is not a recovery
+        no_good_for = time.monotonic() - self._good_tick_t if bad['frames'] and not bad['good'] else 0.0
         values['seconds_without_good_frame'] = no_good_for
         level, message = DiagnosticStatus.OK, 'estimating'
         if twist > cfg.twist_warning:
@@ -178,8 +182,8 @@ class StateEstimator(Node):
         if c['frames'] == 0:
             level, message = DiagnosticStatus.WARN, 'no mocap/endpoints yet'
         if no_good_for >= self.params.good_frame_timeout:
-            why = ', '.join(f'{since[k]} {k.replace("_", " ")}' for k in
-                            ('occluded', 'outliers', 'inverse_kinematics_failures', 'wrong_count') if since[k])
+            why = ', '.join(f'{bad[k]} {k.replace("_", " ")}' for k in
+                            ('occluded', 'outliers', 'inverse_kinematics_failures', 'wrong_count') if bad[k])
             level, message = DiagnosticStatus.ERROR, f'no good frame for {no_good_for:.1f} s although frames arrive'
             message += f' ({why})' if why else ''
         if since['wrong_count'] and self.core.last_wrong_count is not None:
@@ -200,9 +204,8 @@ class StateEstimator(Node):
         if c['wrong_count'] > self._tick_counts.get('wrong_count', 0) and not self._count_logged:
             self._count_logged = True
             self.get_logger().error(self._count_message())
-        frames, good = c['frames'] - self._tick_counts.get('frames', 0), c['good'] - self._tick_counts.get('good', 0)
-        if good or not frames:
-            self._good_or_idle_t = time.monotonic()
+        if c['good'] > self._good_tick_counts.get('good', 0):
+            self._good_tick_t, self._good_tick_counts = time.monotonic(), dict(c)
         self._tick_counts = dict(c)
         self._diag_pub.publish(arr)
 

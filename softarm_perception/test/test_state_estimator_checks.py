@@ -78,34 +78,46 @@ def _feed(graph, pub, seconds, n=4, valid=None, rate=100.0):
         graph.spin_for(1.0 / rate)
 
 
+def _feed_until(graph, pub, predicate, timeout=10.0, **kw):
+    """Feed frames until ``predicate()`` holds (by diagnostics ticks, not by wall time: a loaded
+    CI machine fires the 0.1 s timer late, never early)."""
+    end = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < end, 'timed out feeding frames'
+        _feed(graph, pub, 0.05, **kw)
+
+
 def test_wrong_endpoint_count_is_an_error_on_diagnostics(graph):
     est, out, diags, pub = _graph(graph, ('diagnostics_period', 0.1))
-    _feed(graph, pub, 0.3)
+    _feed_until(graph, pub, lambda: len(diags) >= 2)
     assert out and out[-1].valid
     n = len(diags)
-    _feed(graph, pub, 0.5, n=3)
-    errors = [s for s in diags[n:] if s.level == ERROR]
+    _feed_until(graph, pub, lambda: len(diags) >= n + 4, n=3)
+    errors = [s for s in diags[n + 1:] if s.level == ERROR]
     assert errors, [s.message for s in diags[n:]]
     assert 'mocap/endpoints carries 3 endpoints for 4 segments' in errors[-1].message
     d = {kv.key: kv.value for kv in errors[-1].values}
     assert d['segments'] == '4' and int(d['wrong_count']) > 0
-    # the right count again: the error clears (it is not latched)
-    _feed(graph, pub, 0.4)
-    assert diags[-1].level == OK and diags[-1].message == 'estimating'
+    # the right count again: the error clears (it is not latched; frames still queued from before
+    # may hold it for a tick on a loaded machine)
+    n = len(diags)
+    _feed_until(graph, pub, lambda: len(diags) > n and diags[-1].level == OK)
+    assert diags[-1].message == 'estimating'
 
 
 def test_frames_without_a_good_one_are_not_ok(graph):
     est, out, diags, pub = _graph(graph, ('diagnostics_period', 0.1), ('good_frame_timeout', 0.3))
-    _feed(graph, pub, 0.3)
-    assert diags and diags[-1].level == OK
+    _feed_until(graph, pub, lambda: len(diags) >= 3)
+    assert diags[-1].level == OK
     n = len(diags)
-    _feed(graph, pub, 0.8, valid=[True, False, True, True])        # every frame occluded
+    _feed_until(graph, pub, lambda: len(diags) >= n + 8, valid=[True, False, True, True])  # all occluded
     late = [s for s in diags[n:]]
     assert late and late[-1].level == ERROR, [s.message for s in late]
     assert late[-1].message.startswith('no good frame for') and 'occluded' in late[-1].message
     # once the timeout (+ one tick that may still hold good frames, + one of slack) has passed: never OK
     assert len(late) >= 6 and all(s.level == ERROR for s in late[5:]), [s.message for s in late]
-    _feed(graph, pub, 0.3)                                          # good frames again
+    n = len(diags)
+    _feed_until(graph, pub, lambda: len(diags) >= n + 3)          # good frames again
     assert diags[-1].level == OK
     # no frames at all is not 'no good frame' (that is mocap_endpoints' stream timeout)
     graph.spin_for(0.5)
