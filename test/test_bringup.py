@@ -52,13 +52,14 @@ def test_cli_rejects_unknown_mode_config_at_once(processes, executable, tmp_path
 @pytest.mark.system
 @pytest.mark.parametrize('composed', [True, False], ids=['composed', 'processes'])
 def test_a_driver_that_cannot_start_ends_the_graph(processes, executable, composed):
-    # a bad protocol fails jrk_driver's configure: a graph whose driver serves no cylinders/stop
-    # must not look alive
+    # a bad protocol fails jrk_driver's configure (and, without hardware here, rotary_stage finds
+    # no /dev/ttyACM1): a graph whose drivers serve no cylinders/stop must not look alive; the
+    # first driver to give up ends it, with its reason on the terminal
     cmd = [str(executable('softarm_control', 'softarm_bringup')), '--mode', 'hardware',
            '--param', 'jrk_driver.protocol:=G2'] + ([] if composed else ['--processes'])
     proc = processes.start(cmd)
     assert proc.popen.wait(60) != 0, proc.output()
-    assert "protocol must be 'g2' or 'legacy'" in proc.output()
+    assert re.search(r"protocol must be 'g2' or 'legacy'|cannot open /dev/ttyACM1", proc.output()), proc.output()
 
 
 def _live_node_names(cfg):
