@@ -24,7 +24,15 @@ Brings the end effector to a point in 3-D:
    as a new ``arm/shape`` goal: the configuration controller preempts the running goal and
    starts the new trajectory from its current reference with the PI continuing (no bump). A
    measurement with an unchanged base would give the same plan, so none is sent
-   (``replan_base_change`` = 0 turns this off: then each shape goal is awaited to its end). Feedback every iteration (distance,
+   (``replan_base_change`` = 0 turns this off: then each shape goal is awaited to its end).
+   **Only at rest** (``replan_quiet_window``): a re-plan is made only when the measured base has
+   moved less than ``replan_base_change`` over the last window (and a whole window has passed
+   since the last shape goal was sent). The plan is a statics one (the base as it will stay
+   under the planned shape); the heavy base swings when the arm moves, and re-planning on the
+   swing's measurements changed the load, which swung the base back: in the hanging scene the
+   plans chased a swing of 0 ↔ −2 1/m until the shape goal's timeout (a limit cycle). At rest,
+   the measured base is the equilibrium for the shape being driven, which the plan assumes.
+   Feedback every iteration (distance,
    iteration, plan). It ends when the tip is within ``tolerance`` (success), at
    ``max_iterations``, or when the tip stops approaching (contact, Fig. 27b) — these two with
    the distance and the reason.
@@ -44,6 +52,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -85,6 +94,7 @@ class PositionerParams:
     stall_iterations: int
     replan_base_change: float
     replan_min_interval: float
+    replan_quiet_window: float
     target_offset: tuple[float, float, float]
     correct_target: bool
     max_correction: float
@@ -172,6 +182,11 @@ class Positioner(Node):
                                   floating_point_range=_rng(0.0, 100.0)),
             replan_min_interval=ro('replan_min_interval', 0.2,
                                    'shortest time between two mid-move re-plans, s (node clock)',
+                                   floating_point_range=_rng(0.0, 60.0)),
+            replan_quiet_window=ro('replan_quiet_window', 1.0,
+                                   'a mid-move re-plan is made only when the measured passive base moved '
+                                   'less than replan_base_change over this last window (the base at '
+                                   'rest, not swinging), s (node clock; 0 = re-plan on any change)',
                                    floating_point_range=_rng(0.0, 60.0)),
             target_offset=ro('target_offset', [0.0, 0.0, 0.0],
                              "T_offset used when a goal's offset is all zero: added to the target "
@@ -536,6 +551,7 @@ class Positioner(Node):
         base = float(planned_from.curvature[0])
         last_replan = self._now()
         deadline = last_replan + p.move_timeout
+        recent: deque[tuple[float, float]] = deque()      # (node time, measured base) in the window
         with self._lock:
             seq = self._state_seq
         result = gh.get_result_async()
@@ -555,9 +571,17 @@ class Positioner(Node):
             state = state_fut.result()
             with self._lock:
                 seq = self._state_seq
-            if (abs(float(state.curvature[0]) - base) <= p.replan_base_change
-                    or self._now() - last_replan < p.replan_min_interval):
+            now = self._now()
+            b = float(state.curvature[0])
+            recent.append((now, b))
+            while recent and recent[0][0] < now - p.replan_quiet_window:
+                recent.popleft()
+            if abs(b - base) <= p.replan_base_change or now - last_replan < p.replan_min_interval:
                 continue
+            if p.replan_quiet_window > 0 and (
+                    now - last_replan < p.replan_quiet_window
+                    or max(v for _, v in recent) - min(v for _, v in recent) > p.replan_base_change):
+                continue              # the base is swinging: its measurement is no plan's base
             # warm start from the running plan: the re-plan follows the base continuously
             # (from the measured shape mid-move, the IK jumped between solution branches and
             # the jumps rocked the heavy base)

@@ -47,12 +47,17 @@ class _ArmDouble:
         closer than ``obstacle_radius`` to ``obstacle``, a ball in the way, as in Fig. 27b).
     :ivar sag: passive base sag per unit of active curvature (a stand-in for gravity: the base
         slews toward ``BASE − sag·Σκ_active`` at ``base_speed``), 0 = a fixed base.
+    :ivar swing: ``(rest, amplitude, period, duration)`` or None: after every new shape goal the
+        base swings as ``rest + amplitude·sin(2π t/period)`` for ``duration`` s, then stays at
+        ``rest`` (a stand-in for the heavy base set swinging by each change of load).
     A new shape goal preempts the running one (it ends aborted), as the controller's do.
     """
 
     def __init__(self, node, mode='track', bias=(0.0, 0.25, -0.15, 0.1), stage_speed=4.0):
         self.mode = mode
         self.sag = 0.0
+        self.swing = None
+        self.goal_time = None              # time.monotonic() of the latest shape goal
         self.base_speed = 1.0
         self.speed = 40.0                  # active curvature slew, 1/(m s)
         self.generation = 0                # number of the latest shape goal
@@ -88,7 +93,11 @@ class _ArmDouble:
         with self._lock:
             nxt = self.kappa.copy()
             nxt[1:] += np.clip(self.kappa_goal[1:] - self.kappa[1:], -self.speed * self.dt, self.speed * self.dt)
-            if self.sag:
+            if self.swing is not None and self.goal_time is not None:
+                rest, amp, period, duration = self.swing
+                t = time.monotonic() - self.goal_time
+                nxt[0] = rest + (amp * math.sin(2.0 * math.pi * t / period) if t < duration else 0.0)
+            elif self.sag:
                 sag = BASE - self.sag * float(np.sum(self.kappa[1:]))
                 nxt[0] += float(np.clip(sag - self.kappa[0], -self.base_speed * self.dt, self.base_speed * self.dt))
             if self.obstacle is not None:
@@ -121,6 +130,7 @@ class _ArmDouble:
             goal[0] = self.kappa[0]                        # the base is passive
             self.kappa_goal = goal
             self.generation += 1
+            self.goal_time = time.monotonic()
             mine = self.generation
         if self.mode == 'hold':
             ok = await self._wait_until(handle, lambda: self.generation != mine)
@@ -277,8 +287,10 @@ def test_non_finite_offset_is_refused(graph_factory):
 def test_a_moving_passive_base_preempts_the_running_shape_goal(graph_factory, replan):
     """Algorithm 5 plans from every measurement: when the passive base sags under the moving
     arm, a new IK solution replaces the running shape goal (the controller preempts it from its
-    current reference); it is not canceled first, and the goal is still reached."""
-    overrides = [] if replan else [Parameter('replan_base_change', value=0.0)]
+    current reference); it is not canceled first, and the goal is still reached. (The double's
+    base creeps all through the move, never at rest: the re-plan on any change is tested.)"""
+    overrides = ([Parameter('replan_quiet_window', value=0.0)] if replan
+                 else [Parameter('replan_base_change', value=0.0)])
     g = graph_factory(overrides=overrides)
     g.arm.bias[:] = 0.0
     g.arm.sag, g.arm.base_speed, g.arm.speed = 0.06, 0.6, 3.0     # a slow move, base sagging
@@ -375,3 +387,37 @@ def test_plans_are_the_minimal_strain_branch_whatever_the_warm_start(graph_facto
     straight = np.array([s_shape[0], 0.0, 0.0, 0.0])
     plan = g.positioner._plan(SimpleNamespace(curvature=straight, length=L), goal, kappa_init=s_shape)
     assert plan.objective == pytest.approx(cold.objective)
+
+
+REST = BASE - 0.4     # where the swinging double's base comes to rest, 1/m
+
+
+@pytest.mark.parametrize('window', [1.0, 0.0], ids=['at-rest', 'any-change'])
+def test_mid_move_replans_wait_for_the_swinging_base_to_rest(graph_factory, window):
+    """Each new shape goal sets the double's base swinging (±0.5 1/m for 1 s) before it rests at
+    REST. Re-planned on the swing's measurements, every plan restarts the swing (the limit cycle
+    of the hanging scene); with ``replan_quiet_window`` the re-plans wait for the base at rest,
+    so each is made for REST, and the goal is reached."""
+    g = graph_factory(overrides=[Parameter('replan_quiet_window', value=window)])
+    g.arm.bias[:] = 0.0
+    g.arm.speed = 0.5                  # a move of > 4 s: the swing ends mid-move, not at its end
+    g.arm.swing = (REST, 0.5, 0.4, 1.0)
+    target = _target([4.0, -3.0, 8.0], 0.0)
+    gh = g.send(target, max_iterations=10)
+    if window > 0:
+        r = _result(gh.get_result_async(), 60.0).result
+        assert r.success and r.distance <= 0.002, r.message
+        assert g.arm.shape_cancels == 0
+        assert g.arm.preempted >= 1                     # a mid-move re-plan, once at rest
+        for req, _, base_then in g.arm.shape_goals[1:]:
+            assert req[0] == pytest.approx(REST, abs=0.1), [q[0] for q, _, _ in g.arm.shape_goals]
+            assert base_then == pytest.approx(REST, abs=0.1)
+    else:
+        deadline = time.monotonic() + 20.0
+        while len(g.arm.shape_goals) < 5:
+            assert time.monotonic() < deadline, 'the re-plan on any change stopped re-planning'
+            time.sleep(0.02)
+        _result(gh.cancel_goal_async(), 10.0)
+        _result(gh.get_result_async(), 10.0)
+        # re-planned for bases met mid-swing, each restarting the swing
+        assert max(abs(req[0] - REST) for req, _, _ in g.arm.shape_goals[1:]) > 0.2
