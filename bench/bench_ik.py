@@ -13,7 +13,9 @@ straight base, the positioner's target correction on (default) against off (the 
 as the baseline of the same run. ``--scene hanging`` (dynamic: gas, PCC dynamics under
 gravity; ``positioning_hanging.json``): statically reachable targets (the passive base in
 gravity equilibrium, :func:`softarm_control.positioning_experiment.random_targets`), the
-simulator in lockstep with the controller, mid-move re-planning on (default) against off.
+simulator in lockstep with the controller, mid-move re-planning with the base at rest (default)
+against off (``--variants 2``) and against re-planning on any base change (``--variants 3``).
+``--name SUFFIX`` writes ``positioning[_scene]_SUFFIX.json`` instead (runs to keep side by side).
 
 Run: ``scripts/run.sh python bench/bench_ik.py [--targets 1000] [--positioning 20] [--scene S]``.
 """
@@ -206,8 +208,10 @@ def run_positioning(n: int, seed: int, scene_name: str = 'kinematic', variants: 
         from softarm_control.positioning_experiment import random_targets
 
         targets = [p for p, _, _ in random_targets(n, seed)]
-        cases = (('mid-move re-plan (default)', {}),
-                 ('await each shape goal', {'replan_base_change': 0.0}))
+        cases = (('mid-move re-plan at rest (default)', {}),
+                 ('await each shape goal', {'replan_base_change': 0.0}),
+                 # the re-plan before replan_quiet_window: on every base change, swinging or not
+                 ('mid-move re-plan on any change', {'replan_quiet_window': 0.0}))
     else:
         K = random_reachable(n, L, 0.4 * lo, 0.4 * hi, rng, base_abs=0.0)
         gam = rng.uniform(-math.pi, math.pi, n)
@@ -305,9 +309,16 @@ def main(argv=None) -> int:
                     help='scene of the positioning part')
     ap.add_argument('--real-time-factor', type=float, default=-1.0,
                     help="sim_hardware's real_time_factor for the positioning part (< 0 = the scene's)")
-    ap.add_argument('--variants', type=int, default=2, choices=(1, 2),
-                    help='1 = only the default positioner (no baseline run)')
+    ap.add_argument('--variants', type=int, default=2, choices=(1, 2, 3),
+                    help='1 = only the default positioner (no baseline run); 3 = hanging scene '
+                         'only: also the mid-move re-plan on any base change')
+    ap.add_argument('--name', default='',
+                    help='suffix of the positioning result file (letters, digits, _ and -)')
     a = ap.parse_args(argv)
+    if a.name and not all(c.isalnum() or c in '_-' for c in a.name):
+        ap.error(f'--name must be letters, digits, _ and -, got {a.name!r}')
+    if a.variants == 3 and a.scene == 'kinematic':
+        ap.error('--variants 3 is for the hanging scene (the kinematic scene has 2 variants)')
     if a.targets > 0:
         out = run(a.targets, a.seed)
         path = write_result('ik', out)
@@ -315,7 +326,8 @@ def main(argv=None) -> int:
         print(f'-> {path}')
     if a.positioning > 0:
         pos = run_positioning(a.positioning, a.seed, a.scene, a.variants, a.real_time_factor)
-        path = write_result('positioning' if a.scene == 'kinematic' else f'positioning_{a.scene}', pos)
+        name = 'positioning' if a.scene == 'kinematic' else f'positioning_{a.scene}'
+        path = write_result(name + (f'_{a.name}' if a.name else ''), pos)
         print(table(pos['rows'], floatfmt='.3g'))
         print(f'-> {path}')
     return 0
