@@ -32,8 +32,8 @@ Brings the end effector to a point in 3-D:
    swing's measurements changed the load, which swung the base back: in the hanging scene the
    plans chased a swing of 0 ↔ −2 1/m until the shape goal's timeout (a limit cycle). At rest,
    the measured base is the equilibrium for the shape being driven, which the plan assumes.
-   Feedback every iteration (distance,
-   iteration, plan). It ends when the tip is within ``tolerance`` (success), at
+   Feedback every iteration (distance, iteration, plan). It ends when the tip is within
+   ``tolerance`` (success), at
    ``max_iterations``, or when the tip stops approaching (contact, Fig. 27b) — these two with
    the distance and the reason.
    Addition to the printed loop (``correct_target``, default on): each plan aims at the goal
