@@ -26,21 +26,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.logging import get_logger
 from softarm_msgs.msg import CylinderCommand, CylinderState
 from std_srvs.srv import Trigger
 
 from softarm.protocols import jrk
-from softarm_ros.executors import spin_until_shutdown
 from softarm_drivers.calibration import DEFAULT_STROKE, Calibration, CalibrationError, default_max_volume
 from softarm_drivers.jrk_bus import BusConfig, JrkBusWorker, PortConfig
+from softarm_drivers.lifecycle import Autostart, run
 
 N_CYLINDERS = 16
 NODE_NAME = 'jrk_driver'
@@ -95,7 +91,7 @@ def _desc(text: str, read_only: bool = True, **ranges) -> ParameterDescriptor:
     return d
 
 
-class JrkDriver(LifecycleNode):
+class JrkDriver(Autostart, LifecycleNode):
     """Lifecycle node for the 16 Jrk controllers; see the module docstring."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
@@ -141,35 +137,9 @@ class JrkDriver(LifecycleNode):
         self._active = False
         self.counters = {'commands': 0, 'refused_length': 0, 'refused_nan': 0, 'clamped': 0,
                          'ignored_inactive': 0, 'timeouts': 0, 'stops': 0}
-        #: why the last configure failed (None after a success)
-        self.configure_error: str | None = None
-        #: set when an autostart configure failed: ``main`` then exits non-zero
-        self.startup_error: str | None = None
-        self._autostarting = False
-        self._autostart_timer = None
-        if self.get_parameter('autostart').value:
-            self._autostart_timer = self.create_timer(0.0, self._autostart)
+        self._init_autostart()
 
     # -- lifecycle ----------------------------------------------------------------------------
-    def _autostart(self) -> None:
-        self._autostart_timer.cancel()
-        self.destroy_timer(self._autostart_timer)
-        self._autostart_timer = None
-        self._autostarting = True
-        try:
-            ok = self.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        finally:
-            self._autostarting = False
-        if ok:
-            self.trigger_activate()
-        else:   # an unconfigured driver serves nothing: let main end the process (bringup sees it)
-            self.startup_error = self.configure_error or 'configure failed'
-
-    def _configure_failed(self, msg: str) -> TransitionCallbackReturn:
-        self.configure_error = msg
-        self.get_logger().error(f'configure: {msg}' + ('; autostart: exiting' if self._autostarting else ''))
-        return TransitionCallbackReturn.FAILURE
-
     def _read_config(self) -> JrkDriverConfig:
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         ports = tuple(p for p in g('ports') if p)
@@ -475,30 +445,8 @@ def make_node(**node_kwargs) -> JrkDriver:
 
 def main(args=None) -> int:
     """Spin the driver; 2 if a parameter is refused or an autostart configure fails."""
-    rclpy.init(args=args)
-    node = None
-    rc = 0
-    try:
-        node = make_node()
-        # single-threaded is enough: every callback is short (serial I/O is on the bus threads)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_shutdown(executor, node.context, stop=lambda: node.startup_error is not None)
-        if node.startup_error is not None:
-            rc = 2       # configure already logged why (one line)
-    except ParameterException as e:  # a value outside its descriptor's range or of the wrong type
-        get_logger(NODE_NAME).error(f'refusing the parameters: {e}')
-        rc = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        if rclpy.ok():
-            raise        # else SIGINT shut the context down while the executor built its wait set
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+    # single-threaded is enough: every callback is short (serial I/O is on the bus threads)
+    return run(make_node, NODE_NAME, SingleThreadedExecutor, args)
 
 
 if __name__ == '__main__':

@@ -24,21 +24,18 @@ import threading
 import time
 from dataclasses import dataclass
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.logging import get_logger
 from softarm_msgs.action import RotateStage
 from softarm_msgs.msg import StageState
 from std_srvs.srv import Trigger
 
 from softarm.protocols import tic
-from softarm_ros.executors import MultiThreadedExecutor, spin_until_shutdown
+from softarm_ros.executors import MultiThreadedExecutor
+from softarm_drivers.lifecycle import Autostart, run
 from softarm_drivers.tic_link import TicLink, TicLinkConfig
 
 NODE_NAME = 'rotary_stage'
@@ -115,7 +112,7 @@ def _desc(text, **r):
     return d
 
 
-class RotaryStage(LifecycleNode):
+class RotaryStage(Autostart, LifecycleNode):
     """Lifecycle node for the Tic-driven rotary stage; see the module docstring."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
@@ -149,32 +146,7 @@ class RotaryStage(LifecycleNode):
         self._goal_seq = 0
         self._setup: list[bytes] = []
         self._homing_poll: int | None = None
-        #: why the last configure failed (None after a success)
-        self.configure_error: str | None = None
-        #: set when an autostart configure failed: ``main`` then exits non-zero
-        self.startup_error: str | None = None
-        self._autostarting = False
-        self._autostart_timer = None
-        if self.get_parameter('autostart').value:
-            self._autostart_timer = self.create_timer(0.0, self._autostart)
-
-    def _autostart(self) -> None:
-        self._autostart_timer.cancel()
-        self.destroy_timer(self._autostart_timer)
-        self._autostarting = True
-        try:
-            ok = self.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        finally:
-            self._autostarting = False
-        if ok:
-            self.trigger_activate()
-        else:   # an unconfigured stage serves nothing: let main end the process (bringup sees it)
-            self.startup_error = self.configure_error or 'configure failed'
-
-    def _configure_failed(self, msg: str) -> TransitionCallbackReturn:
-        self.configure_error = msg
-        self.get_logger().error(f'configure: {msg}' + ('; autostart: exiting' if self._autostarting else ''))
-        return TransitionCallbackReturn.FAILURE
+        self._init_autostart()
 
     # -- lifecycle ----------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -428,26 +400,7 @@ def make_node(**node_kwargs) -> RotaryStage:
 
 def main(args=None) -> int:
     """Spin the stage; 2 if a parameter is refused or an autostart configure fails."""
-    rclpy.init(args=args)
-    node = None
-    rc = 0
-    try:
-        node = make_node()
-        executor = MultiThreadedExecutor()
-        executor.add_node(node)
-        spin_until_shutdown(executor, node.context, stop=lambda: node.startup_error is not None)
-        if node.startup_error is not None:
-            rc = 2       # configure already logged why (one line)
-    except ParameterException as e:  # a value outside its descriptor's range or of the wrong type
-        get_logger(NODE_NAME).error(f'refusing the parameters: {e}')
-        rc = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+    return run(make_node, NODE_NAME, MultiThreadedExecutor, args)
 
 
 if __name__ == '__main__':
