@@ -191,13 +191,13 @@ def run_positioning(n: int, seed: int, scene_name: str = 'kinematic', variants: 
     from ament_index_python.packages import get_package_share_directory
     from geometry_msgs.msg import Point
     from rclpy.context import Context
-    from softarm_ros.executors import MultiThreadedExecutor   # rclpy#1452
     from rclpy.parameter import Parameter
     from softarm_msgs.action import MoveToPoint
 
     from softarm.ik import planar_to_3d
     from softarm_control.bringup import launch_graph
     from softarm_ros.actions import ActionClient
+    from softarm_ros.executors import MultiThreadedExecutor   # rclpy#1452
 
     spec = ArmSpec.default()
     L = np.asarray(spec.total_lengths, dtype=float)
