@@ -109,10 +109,10 @@ class StateEstimatorCore:
         p = np.asarray(points_base, dtype=float)
         v = np.asarray(valid, dtype=bool)
         n = cfg.n_segments
-        if p.shape != (n, 3) or v.shape != (n,) or not v.all() or not np.all(np.isfinite(p)):
-            if p.shape != (n, 3) or v.shape != (n,):     # (only on this bad path: the good one pays nothing)
-                self.last_wrong_count = (len(p) if p.ndim else 0, len(v) if v.ndim else 0)
-                return self._reject('endpoint count', t)
+        if p.shape != (n, 3) or v.shape != (n,):
+            self.last_wrong_count = (len(p) if p.ndim else 0, len(v) if v.ndim else 0)
+            return self._reject('endpoint count', t)
+        if not v.all() or not np.all(np.isfinite(p)):
             return self._reject('occluded', t)
         try:
             kappa, lengths, thetas = single_seg_inv_kin(to_sagittal(p, gamma), cfg.theta0,
