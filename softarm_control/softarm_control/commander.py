@@ -56,6 +56,7 @@ from rclpy.serialization import deserialize_message
 from softarm_msgs.action import MoveToPoint, RotateStage, ShapeTarget
 from softarm_msgs.msg import ArmState
 from softarm_ros.executors import events_executor
+from softarm_ros.signals import deferred_interrupt
 
 
 class TaskResult(enum.Enum):
@@ -350,7 +351,8 @@ class SoftArmCommander(Node):
         with self._spinning:
             self._in_callback.active = True
             try:
-                self._executor.spin_once(timeout_sec=timeout)
+                with deferred_interrupt():     # Ctrl-C raises here, not inside the executor's C++
+                    self._executor.spin_once(timeout_sec=timeout)
             finally:
                 self._in_callback.active = False
 

@@ -7,6 +7,8 @@ as in a script. Real rclpy actions over DDS in one process.
 """
 from __future__ import annotations
 
+import os
+import signal
 import threading
 from pathlib import Path
 import time
@@ -317,3 +319,24 @@ def test_rotate_stage_and_move_to_point_on_the_real_nodes(sim_graph):
     assert arm.wait_until(lambda: arm.feedback() is not None, timeout=30)
     assert arm.cancel()
     assert arm.wait_for_task(timeout=30) is TaskResult.CANCELED
+
+
+def test_the_commander_finishes_a_callback_before_ctrl_c_stops_its_spin(rclpy_context):
+    """A SIGINT that arrives while the commander's executor runs a callback: the callback
+    completes and the KeyboardInterrupt comes out of the commander's wait."""
+    arm = SoftArmCommander(context=rclpy_context, track_reference=False)
+    done = []
+
+    def tick():
+        timer.cancel()
+        os.kill(os.getpid(), signal.SIGINT)
+        done.extend(range(10_000))
+        done.append('end')
+
+    timer = arm.create_timer(0.01, tick)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            arm.wait_until(lambda: False, timeout=10.0)
+        assert done and done[-1] == 'end'
+    finally:
+        arm.destroy_node()
