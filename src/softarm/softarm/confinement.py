@@ -38,6 +38,10 @@ of that length no longer fits in the circle, and ``arcsin`` is complex. For real
 clipped to [-1, 1], identical to the real part). A soft link that conforms to the tube occupies
 the arc angle ``kappa_e L_r`` instead; pass ``theta_e`` explicitly to evaluate any other bend.
 
+The construction assumes a torus: ``r_e kappa_e <= 1`` (the inner wall's radius ``1/kappa_e - r_e``
+not negative). Beyond it the formulas still evaluate, but the sector intersects itself and the
+volumes no longer compare a rigid and a soft link.
+
 Reference: Marchese & Rus (2016), Section 6.1, Figs. 17–19 (shared/reference/).
 """
 from __future__ import annotations

@@ -62,9 +62,13 @@ def test_radius_derivative_matches_finite_difference_and_is_positive(w, ar, k):
     assert d == pytest.approx(fd, rel=1e-4)
 
 
-@given(widths, aspects, st.floats(1e-3, 500.0))
-def test_rigid_needs_at_least_the_soft_volume(w, ar, k):
+@given(widths, aspects, st.floats(1e-4, 1.0))
+def test_rigid_needs_at_least_the_soft_volume(w, ar, frac):
+    """Over environments that exist as tori for the soft link (r_e kappa_e = w kappa_e / 2 <= 1:
+    the inner wall's radius 1/kappa_e - r_e is not negative); beyond, the sector intersects itself
+    and eq. 26's angles compare nothing (w = 0.0625, L = 0.0703, kappa_e = 254 gives V_H < V_S)."""
     L = ar * w
+    k = frac * 2.0 / w
     assert environment_radius(w, L, k) >= w / 2
     # Over the same bend the ratio is the squared radius ratio; with eq. 26 per link, also >= 1.
     theta = float(environment_bend_angle(L, k, environment_radius(w, L, k)))
