@@ -28,7 +28,7 @@ ACTIVE = [False, True, True, True]     # segment 1 passive
 # tip's 20 1/m takes t_f = 20/6 + 1 = 4.3 s.
 LIMITS = {'max_velocity': 6.0, 'max_acceleration': 6.0}
 SS_WINDOW = 2.0                        # s of sim time after success
-SS_LIMIT = 0.05                        # 1/m (issue #7)
+SS_LIMIT = 0.05                        # 1/m, mean steady-state error per active segment
 RTF = os.environ.get('SOFTARM_TEST_RTF', '1.0')  # sim s per wall s asked of sim_hardware
 
 

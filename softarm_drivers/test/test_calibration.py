@@ -1,8 +1,8 @@
 """Calibration validation: every field of a calibration file is checked, and the error names it.
 
-A NaN in ``target_at_*`` / ``feedback_at_*`` used to pass the ``a < 0 | a > 4095`` check and turn
-into an unencodable target in the serial thread; a NaN, infinite or zero ``bore`` made the
-rupture-guard limit NaN or infinite; neither was refused at configure.
+Guards against a NaN in ``target_at_*`` / ``feedback_at_*`` passing the ``a < 0 | a > 4095``
+check and turning into an unencodable target in the serial thread, and a NaN, infinite or zero
+``bore`` making the rupture-guard limit NaN or infinite: both are refused at configure.
 """
 from __future__ import annotations
 

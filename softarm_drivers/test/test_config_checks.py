@@ -2,7 +2,7 @@
 
 The executables run as processes (an autostart whose configure fails must end the process, so
 bringup --processes sees it); the in-process checks run the nodes against the emulators, so a
-value that used to be accepted is seen reaching (or not reaching) the wire.
+refused value is seen not reaching the wire.
 """
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def test_autostart_with_a_bad_parameter_exits_nonzero_naming_it(processes, execu
     for p in params:
         cmd += ['-p', p]
     proc = processes.start(cmd, name=exe)
-    rc = proc.popen.wait(30)           # before the fix: alive, unconfigured, until killed
+    rc = proc.popen.wait(30)           # a node that stays up unconfigured serves nothing
     out = proc.output()
     assert rc != 0, out
     errors = _error_lines(out)

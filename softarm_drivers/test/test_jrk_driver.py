@@ -283,8 +283,8 @@ def all_on(emu):
 
 
 def test_stop_latches_every_motor_off_until_enable(rclpy_context, emulator):
-    """cylinders/stop used to queue "motor off" and the next held target (the controller republishes
-    them at 10 Hz) re-energized all 16 motors 0.1 s later."""
+    """cylinders/stop latches: the next held target (the controller republishes them at 10 Hz) must
+    not re-energize the 16 motors after the "motor off"."""
     h = Harness(rclpy_context, emulator.url, autostart=True)
     try:
         h.wait(lambda: h.node._active, what='autostart')

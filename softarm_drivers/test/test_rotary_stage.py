@@ -186,7 +186,7 @@ def _call(peer, wait, name):
 
 
 def test_stop_latches_goals_until_enable_and_the_next_goal_energizes(stage):
-    """stage/stop used to de-energize only until the next goal; now it latches like cylinders/stop."""
+    """stage/stop latches like cylinders/stop: goals are aborted until stage/enable, not only until the next goal."""
     emu, node, peer, client, states, wait = stage
     wait(lambda: node._active and emu.device.energized and emu.device.position == 0.0, what='active, zeroed')
     fb = []

@@ -35,7 +35,7 @@ def test_an_exception_in_a_bus_cycle_turns_every_motor_off_and_the_thread_carrie
             w.set_targets({i: 1500 for i in range(16)})
             wait_until(lambda: all(not d.error_flags_halting & AWAITING and d.target == 1500
                                    for d in emu.bus.devices), 5.0, what='all 16 motors on')
-            # beyond the Jrk's 12 bits: what a NaN in a calibration used to turn into
+            # beyond the Jrk's 12 bits: what a NaN in a calibration would turn into
             w.set_targets({3: -2**63})
             wait_until(lambda: all(emu.device(i).error_flags_halting & AWAITING for i in range(16)), 5.0,
                        what='every motor off after the exception')

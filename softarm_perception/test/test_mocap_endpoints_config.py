@@ -73,8 +73,8 @@ def test_unusable_addresses_are_refused_with_a_reason(bad, why):
 
 @needs_route
 def test_remote_server_is_reached_from_the_routed_interface_not_loopback(graph):
-    """Before: the default 127.0.0.1 made every send to a remote Motive fail with EINVAL, and
-    /diagnostics said only 'no answer'. Now the command socket is on the routed interface and
+    """A command socket bound to 127.0.0.1 would make every send to a remote Motive fail with
+    EINVAL while /diagnostics said only 'no answer': the socket is on the routed interface and
     the NAT_CONNECT datagrams leave (nobody answers at TEST-NET-3: still 'no answer')."""
     node = _node(graph, ('server_address', REMOTE), ('connection_type', 'unicast'), ('stream_timeout', 60.0))
     graph.spin_until(lambda: node._client is not None, 5, 'configure')

@@ -5,9 +5,8 @@
 request. When another thread spins the client (a ``MultiThreadedExecutor``, or any executor in a
 background thread while a script sends from the main thread), the answer can be taken in between,
 found in no table and dropped with "Ignoring unexpected goal response ..."; the future never
-completes. Seen here twice: a re-planned shape goal the controller accepted never answered
-(positioner), and a CI run whose test client waited 20 s for the positioner's acceptance. Fixed
-upstream by ros2/rclpy#1308, not in the Jazzy wheels used here. Here a request is sent and
+completes: a goal the server accepted runs, and its sender never hears of it. Fixed upstream by
+ros2/rclpy#1308, not in the Jazzy wheels used here. Here a request is sent and
 registered under one lock, and an answer is handled only after any send in progress has
 registered its future.
 

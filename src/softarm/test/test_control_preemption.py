@@ -73,7 +73,7 @@ def _stream(omega, amplitude, period, vmax, amax, from_rest, aim, duration, t_fr
                 v = amplitude * omega * np.cos(omega * ahead)
                 g += v * abs(v) / (2 * amax)
             goal = [0.0, 0.0, 0.0, g]
-            if from_rest and ctrl.running:  # the old behaviour: plan from the reference, at rest
+            if from_rest and ctrl.running:  # Algorithm 2 as printed: plan from the reference, at rest
                 k0 = ctrl.reference
                 ctrl.hold()
                 ctrl.start(goal, [False, False, False, True], vmax, amax, 0.1, t, k0)
