@@ -97,7 +97,7 @@ class _ControllerTakesStates:
 def run_fault(session, name: str, args, log_root: Path) -> dict:
     from softarm_sim.rig import Rig, RigConfig
 
-    cfg = RigConfig(scene=args.scene, mocap_rate=args.mocap_rate, record=name == 'recorder_sigkill')
+    cfg = RigConfig(scene=args.scene, mocap_rate=args.mocap_rate, record=name == 'recorder_sigkill', crc=args.crc)
     if cfg.record is False:
         cfg.nodes = tuple(n for n in cfg.nodes if n != 'recorder')
     row: dict = {'fault': name}
@@ -288,6 +288,7 @@ def main(argv=None) -> int:
     p.add_argument('--fuzz-rate', type=float, default=5000.0, help='fuzzed datagrams per second')
     p.add_argument('--mocap-rate', type=float, default=120.0)
     p.add_argument('--scene', default='hanging')
+    p.add_argument('--crc', action='store_true', help='CRC-7 on the Jrk line (Jrks and driver)')
     p.add_argument('--logs', help='keep the run directories here')
     p.add_argument('--name', default='faults')
     args = p.parse_args(argv)

@@ -101,6 +101,7 @@ class RigConfig:
     record: bool = False
     params: dict[str, dict[str, Any]] = field(default_factory=dict)   #: per node, over the defaults
     nodes: tuple[str, ...] = NODES
+    crc: bool = False      #: CRC-7 on the Jrk line (the Jrks' "Enable CRC" and jrk_driver's crc)
 
 
 class Rig:
@@ -160,7 +161,7 @@ class Rig:
             'state_estimator': {},
             # the emulators are Python on a shared host: they answer late under load (bringup's
             # emulated mode uses the same values)
-            'jrk_driver': {'port': self.jrk.url, 'response_timeout': 0.1},
+            'jrk_driver': {'port': self.jrk.url, 'response_timeout': 0.1, 'crc': self.config.crc},
             'rotary_stage': {'port': self.tic.url, 'homing': 'zero_here', 'response_timeout': 0.5},
             'configuration_controller': {},
             'recorder': {'output': str(self.run_dir / 'bag')},
@@ -193,7 +194,8 @@ class Rig:
         from softarm_sim.jrk_emulator import JrkEmulator
         from softarm_sim.tic_emulator import TicEmulator
 
-        self.jrk = JrkEmulator(range(16), mode='pty', link=self.run_dir / 'jrk0', initial_feedback=200.0).start()
+        self.jrk = JrkEmulator(range(16), mode='pty', link=self.run_dir / 'jrk0', initial_feedback=200.0,
+                               crc=self.config.crc).start()
         self.jrk_line = NoisyLine(self.jrk.bus)
         self.jrk.server.device = self.jrk_line
         self.tic = TicEmulator(14, mode='pty', link=self.run_dir / 'tic0').start()
