@@ -14,13 +14,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from softarm_sim.sim_hardware import _Lockstep, _LockstepChain
+from softarm_sim.lockstep import Lockstep, LockstepChain
 
 PERIOD_NS = 8_333_333
 
 
 def test_engages_after_two_answers_then_waits_for_each_frame():
-    ls = _Lockstep(timeout=0.25)
+    ls = Lockstep(timeout=0.25)
     ls.published(PERIOD_NS, 0.0)
     assert not ls.waiting()                       # no loop yet: run on
     assert ls.answer(PERIOD_NS, 0.005) and not ls.engaged
@@ -36,7 +36,7 @@ def test_engages_after_two_answers_then_waits_for_each_frame():
 
 
 def test_answers_far_apart_do_not_engage():
-    ls = _Lockstep(timeout=0.25)
+    ls = Lockstep(timeout=0.25)
     for k, wall in ((1, 0.0), (2, 1.0), (3, 2.0)):
         ls.published(k * PERIOD_NS, wall)
         ls.answer(k * PERIOD_NS, wall + 0.01)
@@ -44,7 +44,7 @@ def test_answers_far_apart_do_not_engage():
 
 
 def test_a_late_answer_lets_go_and_answers_behind_a_free_running_sim_engage_again():
-    ls = _Lockstep(timeout=0.25)
+    ls = Lockstep(timeout=0.25)
     for k in (1, 2):
         ls.published(k * PERIOD_NS, 0.0)
         ls.answer(k * PERIOD_NS, 0.001 * k)
@@ -60,7 +60,7 @@ def test_a_late_answer_lets_go_and_answers_behind_a_free_running_sim_engage_agai
 
 
 def test_chain_waits_for_the_loop_while_it_runs_else_for_the_estimator():
-    ch = _LockstepChain(timeout=0.25)
+    ch = LockstepChain(timeout=0.25)
     for k in (1, 2):                                   # only the estimator answers: it engages
         ch.published(k * PERIOD_NS, 0.01 * k)
         assert ch.answer(ch.estimator, k * PERIOD_NS, 0.01 * k + 0.002)
@@ -88,7 +88,7 @@ def test_chain_waits_for_the_loop_while_it_runs_else_for_the_estimator():
 
 @given(st.lists(st.tuples(st.booleans(), st.floats(0.0, 1.0)), max_size=60))
 def test_never_waits_on_an_answered_frame_and_history_stays_bounded(events):
-    ls = _Lockstep(timeout=0.5, history=8)
+    ls = Lockstep(timeout=0.5, history=8)
     wall = 0.0
     for k, (answer, dt) in enumerate(events, start=1):
         wall += dt

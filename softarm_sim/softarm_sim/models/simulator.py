@@ -180,6 +180,12 @@ class Simulator:
         """Sim time, s (k · dt)."""
         return self.k * self.dt
 
+    @property
+    def timed_out(self) -> bool:
+        """No command came within ``cylinders.command_timeout`` s (sim) of the last one; the
+        pistons are held or off (``timeout_action``) until the next."""
+        return self._timed_out
+
     # --- inputs ----------------------------------------------------------------------------
     def command(self, positions) -> CommandResult:
         """Cylinder targets (piston displacement from fully retracted, m), as on
