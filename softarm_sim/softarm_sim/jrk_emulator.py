@@ -2,9 +2,10 @@
 
 The bytes are parsed as the Jrk parses them (:mod:`softarm.protocols.jrk`, shared with the driver):
 compact and Pololu protocol, device numbers, optional CRC-7, the G2 command set or the original
-jrk's subset (``--protocol legacy``). Each device runs a position loop: the linear actuator moves
-its feedback toward the target, first order with time constant ``tau`` and limited to the
-actuator's speed (43 mm/s over its stroke, paper Sec. 4). Variables read back as the guides
+jrk's subset (``--protocol legacy``). Each device runs the simulator's position loop
+(:class:`softarm_sim.models.jrk_loop.JrkLoop`, in feedback units): the linear actuator moves its
+feedback toward the target, first order with time constant ``tau`` and limited to the
+actuator's speed (43 mm/s over its 100 mm stroke, paper Sec. 4). Variables read back as the guides
 describe them, and the device keeps its own error flags: "awaiting command" at power-up and after
 "motor off", serial protocol and CRC errors for malformed input, "serial timeout" when no target,
 "motor off" or forced duty cycle came within the serial timeout (if set: at start, or by the G2's
@@ -35,12 +36,13 @@ from dataclasses import dataclass, field
 
 from softarm.protocols import jrk
 from softarm.protocols.pololu import FramingError, Packet
+from softarm_sim.models.cylinders import ARRIVE
+from softarm_sim.models.jrk_loop import ACTUATOR_SPEED, ACTUATOR_STROKE, MATH, JrkLoop
 from softarm_sim.serial_emulation import PacedSerialServer
 
-#: Linear actuator speed limit (paper Sec. 4, ``paper_facts.yaml`` drive_cylinder), m/s.
-ACTUATOR_SPEED = 0.043
-#: Linear actuator stroke (paper Sec. 4), m: the feedback span 0..4095 covers it.
-ACTUATOR_STROKE = 0.100
+#: The loop lands on its target within the simulator's :data:`~softarm_sim.models.cylinders.ARRIVE`,
+#: in feedback units (0..4095 over the actuator's stroke).
+_ARRIVE_UNITS = ARRIVE / ACTUATOR_STROKE * jrk.TARGET_MAX
 #: Longest step the position loop integrates at once, s: a device is advanced to the wire time of
 #: each byte it receives, and may have been idle (no bytes) for any time before it.
 MAX_STEP = 0.01
@@ -53,7 +55,8 @@ class JrkDevice:
     """One emulated Jrk with its actuator.
 
     :ivar device_number: Pololu-protocol device number.
-    :ivar feedback: actuator position, Jrk feedback units (0..4095 over :data:`ACTUATOR_STROKE`).
+    :ivar feedback: actuator position, Jrk feedback units (0..4095 over
+        :data:`~softarm_sim.models.jrk_loop.ACTUATOR_STROKE`).
     :ivar tau: position loop time constant, s.
     :ivar speed_units: speed limit, feedback units per second.
     :ivar serial_timeout: s; 0 = disabled (the Jrk's default); RAM setting 0x26 over serial.
@@ -67,7 +70,7 @@ class JrkDevice:
     device_number: int
     feedback: float = 2048.0
     tau: float = 0.05
-    speed_units: float = ACTUATOR_SPEED / ACTUATOR_STROKE * 4095
+    speed_units: float = ACTUATOR_SPEED / ACTUATOR_STROKE * jrk.TARGET_MAX
     serial_timeout: float = 0.0
     dead: bool = False
     garbage: bool = False
@@ -124,12 +127,10 @@ class JrkDevice:
         if self.error_flags_halting or self.dead:
             self.duty_cycle = 0
             return
-        err = self.target - self.feedback
-        v = err / self.tau
-        v = max(-self.speed_units, min(self.speed_units, v))
-        dx = v * dt
-        self.feedback = self.target if abs(dx) >= abs(err) else self.feedback + dx
-        self.duty_cycle = int(round(jrk.DUTY_CYCLE_MAX * v / self.speed_units))
+        loop = JrkLoop(1.0 / self.tau, self.speed_units, arrive=_ARRIVE_UNITS)
+        dx = loop.displacement(self.target - self.feedback, loop.decay(dt, MATH), loop.step_limit(dt), MATH)
+        self.feedback += dx
+        self.duty_cycle = int(round(jrk.DUTY_CYCLE_MAX * dx / dt / self.speed_units))
 
     def variables(self) -> bytes:
         """The variable block (G2 Sec. 10 layout), offsets 0x00..0x1A."""

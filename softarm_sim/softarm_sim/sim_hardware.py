@@ -174,8 +174,9 @@ class SimHardware(ManagedNode):
         self.scene = scene
         self.sim = Simulator(scene, compile='background')
         kind = self.config.actuators
-        backend = self._backends.setdefault(kind, BACKENDS[kind]())
-        self._backend = backend
+        if kind not in self._backends:
+            self._backends[kind] = BACKENDS[kind]()
+        backend = self._backend = self._backends[kind]
         rtf, ignored = resolve_real_time_factor(self.config.real_time_factor, scene.time.real_time_factor,
                                                 backend.wall_clock)
         if ignored:

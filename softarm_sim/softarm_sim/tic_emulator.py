@@ -4,7 +4,8 @@ Parses the Tic's serial protocol with the codec the driver uses (:mod:`softarm.p
 compact and Pololu protocol, device number, optional CRC-7. The emulated Tic starts as a real one
 in serial control mode: de-energized ("intentionally de-energized") with "safe start violation"
 set and "position uncertain"; it moves only when energized with no error. Position control
-follows a trapezoidal profile at the max speed / acceleration set over serial; "Go home" runs
+follows the simulated stage's trapezoidal profile (:func:`softarm_sim.models.stage.profile_step`,
+in microsteps) at the max speed / acceleration / deceleration set over serial; "Go home" runs
 toward a limit switch at ``home_switch`` microsteps and sets position 0 there; "Halt and set
 position", "Halt and hold", "Reset command timeout" (the command timeout error stops the motor
 after ``command_timeout`` s without one, or without a new target: the soft-error response
@@ -18,7 +19,6 @@ Run: ``tic_emulator --link /tmp/tic0`` or ``tic_emulator --tcp 5761``.
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import sys
 import threading
@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 from softarm.protocols import tic
 from softarm.protocols.pololu import FramingError, Packet
+from softarm_sim.models.stage import coast, profile_step
 from softarm_sim.serial_emulation import PacedSerialServer
 
 B = tic.ErrorBit
@@ -114,32 +115,22 @@ class TicDevice:
         dec = (self.max_decel or self.max_accel) / tic.ACCEL_UNITS_PER_S2
         if self.error_status or self.dead:
             # a soft error decelerates the motor to a stop (the Tic's default soft-error response)
-            v_des = 0.0
+            wanted = 0.0
         elif self.homing is not None:
-            v_des = vmax if self.homing else -vmax
+            wanted = vmax if self.homing else -vmax
             if (not self.homing and self.position <= self.home_switch) or (self.homing and self.position >= self.home_switch):
                 self.position, self.velocity, self.homing = 0.0, 0.0, None
                 self.target_position, self.position_uncertain, self.planning_mode = 0, False, 0
                 return
         elif self.planning_mode == 1:
-            err = self.target_position - self.position
-            v_des = math.copysign(min(vmax, math.sqrt(2 * dec * abs(err))), err) if err else 0.0
-            if abs(err) < 1.0 and abs(self.velocity) <= dec * dt + 1e-9:
-                self.position, self.velocity = float(self.target_position), 0.0
-                return
+            self.position, self.velocity = profile_step(self.position, self.velocity, float(self.target_position),
+                                                        vmax, acc, dec, dt)
+            return
         elif self.planning_mode == 2:
-            v_des = max(-vmax, min(vmax, self.target_velocity / tic.SPEED_UNITS_PER_S))
+            wanted = max(-vmax, min(vmax, self.target_velocity / tic.SPEED_UNITS_PER_S))
         else:
-            v_des = 0.0
-        a = acc if abs(v_des) > abs(self.velocity) else dec
-        dv = max(-a * dt, min(a * dt, v_des - self.velocity))
-        v_new = self.velocity + dv
-        x_new = self.position + 0.5 * (self.velocity + v_new) * dt
-        if self.planning_mode == 1 and not self.homing and not self.error_status:
-            err0 = self.target_position - self.position
-            if err0 and (self.target_position - x_new) * err0 <= 0:   # passed the target: arrive
-                x_new, v_new = float(self.target_position), 0.0
-        self.position, self.velocity = x_new, v_new
+            wanted = 0.0
+        self.position, self.velocity = coast(self.position, self.velocity, wanted, acc, dec, dt)
 
     def variables(self) -> bytes:
         b = bytearray(0x60)

@@ -26,7 +26,7 @@ SPEC = ArmSpec.default()
 
 # --- cylinders -----------------------------------------------------------------------------
 def test_cylinder_speed_limit_is_43_mm_per_s():
-    c = Cylinders(CylinderParams(), 16)
+    c = Cylinders(CylinderParams.for_arm(SPEC), 16)
     c.set_target(np.full(16, 0.0762))
     for _ in range(1000):
         c.step(1e-3)
@@ -39,7 +39,7 @@ def test_cylinder_speed_limit_is_43_mm_per_s():
 @given(st.floats(0.0, 0.0762), st.floats(0.0, 0.0762))
 @settings(max_examples=40)
 def test_cylinder_never_overshoots(x0, target):
-    c = Cylinders(CylinderParams(), 1, x0)
+    c = Cylinders(CylinderParams.for_arm(SPEC), 1, x0)
     c.set_target([target])
     prev = abs(target - x0)
     for _ in range(200):
@@ -51,7 +51,7 @@ def test_cylinder_never_overshoots(x0, target):
 
 
 def test_cylinder_hold_and_off():
-    c = Cylinders(CylinderParams(), 2)
+    c = Cylinders(CylinderParams.for_arm(SPEC), 2)
     c.set_target([0.05, 0.05])
     for _ in range(100):
         c.step(1e-3)
@@ -64,7 +64,7 @@ def test_cylinder_hold_and_off():
 
 # --- pneumatics ----------------------------------------------------------------------------
 def test_static_pneumatics_match_isothermal_relation():
-    p = PneumaticParams(mode='static')
+    p = PneumaticParams.for_arm(SPEC, mode='static')
     pn = Pneumatics(p, 1)
     for fill in (10e-6, 32e-6, 72e-6):
         disp = actuation.displaced_volume_for_fill(fill, p.gas_volume0)
@@ -74,7 +74,7 @@ def test_static_pneumatics_match_isothermal_relation():
 
 
 def test_dynamic_pneumatics_settle_on_the_static_answer_and_conserve_gas():
-    p = PneumaticParams(mode='dynamic')
+    p = PneumaticParams.for_arm(SPEC, mode='dynamic')
     pn = Pneumatics(p, 2)
     x = np.array([0.03, 0.046])
     for _ in range(3000):
@@ -89,9 +89,9 @@ def test_dynamic_pneumatics_settle_on_the_static_answer_and_conserve_gas():
 
 def test_gas_compressibility_delays_the_fill():
     """Sec. 6.3 / Fig. 27: the channel lags the piston (the line resistance and compressed gas)."""
-    p = PneumaticParams(mode='dynamic')
+    p = PneumaticParams.for_arm(SPEC, mode='dynamic')
     pn = Pneumatics(p, 1)
-    cyl = Cylinders(CylinderParams(), 1)
+    cyl = Cylinders(CylinderParams.for_arm(SPEC), 1)
     target_fill = 60e-6
     disp = actuation.displaced_volume_for_fill(target_fill, p.gas_volume0)
     cyl.set_target([disp / p.area])

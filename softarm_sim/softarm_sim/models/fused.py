@@ -1,21 +1,25 @@
 """One compiled physics step for the dynamic scenes: cylinders → gas → actuation → arm.
 
-The same equations as :mod:`.cylinders`, :mod:`.pneumatics` (``dynamic``) and
-:class:`.mechanics.ActuationMoments` (same table knots, bistable branches), written as casadi SX
-so that a whole 1 kHz step is a single call into compiled code (through a function buffer: no
-Python per model); the arm is :func:`.mechanics.arm_acceleration`, the expressions
-:class:`.mechanics.DynamicArm` compiles, whose arcs are the core's
-(:func:`softarm.statics.mass_point_positions` on :mod:`softarm.arc`). Two places differ from the
-numpy models by design, both below the models' accuracy: the channel fill follows the gas amount
-by one Newton step per physics step (the numpy model inverts a dense table), and
-piecewise-linear tables are written as sums of ramps. ``test_models.py`` checks the fused path
+The same equations as :mod:`.cylinders` (its :mod:`.jrk_loop`, on casadi), :mod:`.pneumatics`
+(``dynamic``) and :class:`.mechanics.ActuationMoments` (same table knots, bistable branches),
+written as casadi SX so that a whole 1 kHz step is a single call into compiled code (through a
+function buffer: no Python per model); the arm is :func:`.mechanics.arm_acceleration`, the
+expressions :class:`.mechanics.DynamicArm` compiles, whose arcs are the core's
+(:func:`softarm.statics.mass_point_positions` on :mod:`softarm.arc`). Three places differ from
+the numpy models by design, all below the models' accuracy: the channel fill follows the gas amount
+by one Newton step per physics step (the numpy model inverts a dense table),
+piecewise-linear tables are written as sums of ramps, and the pistons do not land on their
+targets within :data:`.cylinders.ARRIVE` (1 nm). ``test_models.py`` checks the fused path
 against the numpy one.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from softarm.actuation import P_ATM, channel_pressure
+from softarm_sim.models.jrk_loop import casadi_ops
 from softarm_sim.models.mechanics import (ActuationMoments, SphereObstacle, arm_acceleration,
                                           maybe_compile)
 
@@ -81,12 +85,12 @@ class FusedStep:
         qd = ca.SX.sym('qd', n2)
         par = ca.SX.sym('par', 5)        # dt, g, obstacle centre (3)
         dt, gz, obj = par[0], par[1], par[2:5]
-        # --- cylinders (Jrk loop): as Cylinders.step, pressure = last cylinder-side pressure
+        # --- cylinders (Jrk loop): as Cylinders.step, pressure = last cylinder-side pressure;
+        # no landing within ARRIVE: that exists to skip settled static scenes, never fused ones
+        loop, ops = replace(cp.loop, arrive=0.0), casadi_ops()
         v1_old = pp.dead_volume + pp.area * (pp.stroke - x) + pp.line_volume
         p1_old = P_ATM * n1 / v1_old - P_ATM
-        decay = 1.0 - ca.exp(-cp.gain * dt)
-        lim = cp.speed_limit * dt * (1.0 - cp.load_speed_drop * 1e-5 * ca.fmax(p1_old, 0.0))
-        dx = ca.fmin(ca.fmax((tgt - x) * decay, -lim), lim) * en
+        dx = loop.displacement(tgt - x, loop.decay(dt, ops), loop.step_limit(dt, p1_old, ops), ops) * en
         xn = x + dx
         # --- pneumatics (dynamic): as Pneumatics.step
         v1 = pp.dead_volume + pp.area * (pp.stroke - xn) + pp.line_volume

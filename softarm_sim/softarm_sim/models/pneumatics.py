@@ -29,11 +29,12 @@ parameters here give the same volume, a scene may differ from it as a real arm w
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from softarm.actuation import P_ATM, channel_pressure
+from softarm.arm import ArmSpec
 
 __all__ = ['PneumaticParams', 'Pneumatics']
 
@@ -47,7 +48,8 @@ class PneumaticParams:
     :ivar line_length: transmission line length, m. ASSUMPTION: 1.5 m (Fig. 3(d)).
     :ivar line_diameter: line inner diameter, m. ASSUMPTION: 2 mm.
     :ivar channel_rest_volume: channel volume at rest, m³ (Table 1: ⌀3.2 mm × 7.1 cm ≈ 0.6 cm³).
-    :ivar stroke: piston stroke, m. :ivar area: piston area, m².
+    :ivar stroke: piston stroke, m (``ArmSpec.cylinder_stroke``).
+    :ivar area: piston area, m² (``ArmSpec.cylinder_area``).
     """
 
     mode: str = 'dynamic'
@@ -55,8 +57,13 @@ class PneumaticParams:
     line_length: float = 1.5
     line_diameter: float = 0.002
     channel_rest_volume: float = 0.6e-6
-    stroke: float = 0.0762
-    area: float = math.pi * 0.03175 ** 2
+    stroke: float = field(kw_only=True)
+    area: float = field(kw_only=True)
+
+    @classmethod
+    def for_arm(cls, spec: ArmSpec, **kwargs) -> 'PneumaticParams':
+        """The gas of ``spec``'s cylinders (its bore and stroke); ``kwargs`` set the other fields."""
+        return cls(stroke=spec.cylinder_stroke, area=spec.cylinder_area, **kwargs)
 
     @property
     def line_volume(self) -> float:

@@ -91,15 +91,13 @@ class Simulator:
         gravity = 0.0 if mech.mode == 'kinematic' else mech.gravity
         self.statics = ArmStatics(spec, gravity=gravity, points_per_segment=mech.points_per_segment)
         c = scene.cylinders
-        self.cyl_params = CylinderParams(speed_limit=c.speed_limit, gain=c.gain,
-                                         stroke=spec.cylinder_stroke, area=spec.cylinder_area)
+        self.cyl_params = CylinderParams.for_arm(spec, speed_limit=c.speed_limit, gain=c.gain)
         x0 = np.broadcast_to(np.asarray(scene.initial.cylinders, float), (n_ch,))
         self.cylinders = Cylinders(self.cyl_params, n_ch, x0)
         pc = scene.pneumatics
-        self.pneumatics = Pneumatics(PneumaticParams(
-            mode=pc.mode, dead_volume=pc.dead_volume, line_length=pc.line_length,
-            line_diameter=pc.line_diameter, channel_rest_volume=pc.channel_rest_volume,
-            stroke=spec.cylinder_stroke, area=spec.cylinder_area), n_ch, x0)
+        self.pneumatics = Pneumatics(PneumaticParams.for_arm(
+            spec, mode=pc.mode, dead_volume=pc.dead_volume, line_length=pc.line_length,
+            line_diameter=pc.line_diameter, channel_rest_volume=pc.channel_rest_volume), n_ch, x0)
         a = scene.actuation
         self.moments = ActuationMoments(
             self.statics, BistableParams(a.bistable, a.snap_up_fill, a.snap_down_fill),
