@@ -27,7 +27,6 @@ the cylinder positions from the real driver's ``cylinders/state``.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import time
@@ -38,7 +37,7 @@ from softarm.protocols import jrk
 from softarm.protocols.pololu import FramingError, Packet
 from softarm_sim.models.cylinders import ARRIVE
 from softarm_sim.models.jrk_loop import ACTUATOR_SPEED, ACTUATOR_STROKE, MATH, JrkLoop
-from softarm_sim.serial_emulation import PacedSerialServer
+from softarm_sim.serial_emulation import PacedSerialServer, ServedEmulator
 
 #: The loop lands on its target within the simulator's :data:`~softarm_sim.models.cylinders.ARRIVE`,
 #: in feedback units (0..4095 over the actuator's stroke).
@@ -285,7 +284,7 @@ class JrkBus:
             return [d.feedback for d in self.devices]
 
 
-class JrkEmulator:
+class JrkEmulator(ServedEmulator):
     """A :class:`JrkBus` served by a :class:`~softarm_sim.serial_emulation.PacedSerialServer`.
 
     :param device_numbers: one emulated Jrk per number.
@@ -309,27 +308,10 @@ class JrkEmulator:
         self.server = PacedSerialServer(self.bus, baud=baud, mode=mode, link=link, port=port,
                                         host=host)
 
-    @property
-    def url(self) -> str:
-        return self.server.url
-
     def device(self, number: int) -> JrkDevice:
         """Device ``number``, advanced to now (between bytes the devices do not step themselves)."""
         self.bus.advance(time.monotonic())
         return self.bus.by_number[number]
-
-    def start(self) -> 'JrkEmulator':
-        self.server.start()
-        return self
-
-    def stop(self) -> None:
-        self.server.stop()
-
-    def __enter__(self) -> 'JrkEmulator':
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
 
 def make_emulator(**kwargs) -> JrkEmulator:
@@ -359,18 +341,7 @@ def main(args=None) -> int:
                       mode='tcp' if ns.tcp is not None else 'pty', link=ns.link,
                       port=ns.tcp or 0, host=ns.host, initial_feedback=ns.initial_feedback,
                       serial_timeout=ns.serial_timeout)
-    done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
-    emu.start()
-    print(f'jrk_emulator serving {len(emu.bus.devices)} devices on {emu.url}', flush=True)
-    try:
-        while not done.wait(0.2):
-            pass
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.stop()
-    return 0
+    return emu.serve(f'jrk_emulator serving {len(emu.bus.devices)} devices on {{url}}')
 
 
 if __name__ == '__main__':

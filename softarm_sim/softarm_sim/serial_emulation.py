@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 import select
+import signal
 import socket
 import threading
 import time
@@ -134,6 +135,22 @@ class PacedSerialServer:
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    def serve(self, banner: str) -> int:
+        """Serve until SIGINT or SIGTERM (an executable's ``main``); print ``banner`` (``{url}``
+        filled in) once serving, as the line a parent process waits for. Returns 0."""
+        done = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: done.set())
+        self.start()
+        print(banner.format(url=self.url), flush=True)
+        try:
+            while not done.wait(0.2):
+                pass
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+        return 0
+
     # -- the serving loop -------------------------------------------------------------------
     def _run(self) -> None:
         if self.mode == 'pty':
@@ -204,3 +221,44 @@ class PacedSerialServer:
                     self.bytes_tx += len(send)
                 except OSError:
                     return
+
+
+class ServedEmulator:
+    """An emulated bus (``self.bus``) behind its :class:`PacedSerialServer` (``self.server``):
+    the lifecycle the Jrk and Tic emulators share. ``with emulator:`` starts and stops it."""
+
+    server: PacedSerialServer
+
+    @property
+    def url(self) -> str:
+        """The pyserial URL the driver opens (a pty path or ``socket://host:port``)."""
+        return self.server.url
+
+    def start(self):
+        self.server.start()
+        return self
+
+    def stop(self) -> None:
+        self.server.stop()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def serve(self, banner: str) -> int:
+        """Serve until SIGINT or SIGTERM (an executable's ``main``); print ``banner`` (``{url}``
+        filled in) once serving, as the line a parent process waits for. Returns 0."""
+        done = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: done.set())
+        self.start()
+        print(banner.format(url=self.url), flush=True)
+        try:
+            while not done.wait(0.2):
+                pass
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+        return 0

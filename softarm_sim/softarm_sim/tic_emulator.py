@@ -19,7 +19,6 @@ Run: ``tic_emulator --link /tmp/tic0`` or ``tic_emulator --tcp 5761``.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import time
@@ -28,7 +27,7 @@ from dataclasses import dataclass, field
 from softarm.protocols import tic
 from softarm.protocols.pololu import FramingError, Packet
 from softarm_sim.models.stage import coast, profile_step
-from softarm_sim.serial_emulation import PacedSerialServer
+from softarm_sim.serial_emulation import PacedSerialServer, ServedEmulator
 
 B = tic.ErrorBit
 #: Longest step the motion profile integrates at once, s: a Tic is advanced to the wire time of
@@ -270,7 +269,7 @@ class TicBus:
                 d.step(t)
 
 
-class TicEmulator:
+class TicEmulator(ServedEmulator):
     """A :class:`TicBus` behind a :class:`~softarm_sim.serial_emulation.PacedSerialServer`."""
 
     def __init__(self, device_number: int = 14, crc: bool = False, baud: int = 115200,
@@ -285,23 +284,6 @@ class TicEmulator:
         """The Tic, advanced to now (between bytes it does not step itself)."""
         self.bus.advance(time.monotonic())
         return self._device
-
-    @property
-    def url(self) -> str:
-        return self.server.url
-
-    def start(self) -> 'TicEmulator':
-        self.server.start()
-        return self
-
-    def stop(self) -> None:
-        self.server.stop()
-
-    def __enter__(self) -> 'TicEmulator':
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
 
 def make_emulator(**kwargs) -> TicEmulator:
@@ -322,18 +304,7 @@ def main(args=None) -> int:
     ns = p.parse_args(sys.argv[1:] if args is None else args)
     emu = TicEmulator(ns.device_number, ns.crc, ns.baud, 'tcp' if ns.tcp is not None else 'pty',
                       ns.link, ns.tcp or 0, ns.host, ns.home_switch, ns.command_timeout)
-    done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
-    emu.start()
-    print(f'tic_emulator serving device {ns.device_number} on {emu.url}', flush=True)
-    try:
-        while not done.wait(0.2):
-            pass
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.stop()
-    return 0
+    return emu.serve(f'tic_emulator serving device {ns.device_number} on {{url}}')
 
 
 if __name__ == '__main__':
