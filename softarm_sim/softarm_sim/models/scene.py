@@ -39,6 +39,7 @@ import yaml
 
 from softarm.arm import ArmSpec, ArmSpecError
 from softarm_ros.paths import search_path
+from softarm_sim.models.jrk_loop import ACTUATOR_SPEED
 
 __all__ = ['SceneError', 'Scene', 'load_scene', 'scene_names', 'scene_path', 'TimeConfig',
            'CylinderConfig', 'PneumaticConfig', 'ActuationConfig', 'MechanicsConfig',
@@ -63,7 +64,7 @@ class TimeConfig:
 
 @dataclass(frozen=True)
 class CylinderConfig:
-    speed_limit: float = 0.043
+    speed_limit: float = ACTUATOR_SPEED
     gain: float = 40.0
     command_timeout: float = 1.0
     timeout_action: str = 'hold'
