@@ -27,6 +27,7 @@ the cylinder positions from the real driver's ``cylinders/state``.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import threading
 import time
@@ -42,6 +43,12 @@ from softarm_sim.serial_emulation import PacedSerialServer, ServedEmulator
 #: The loop lands on its target within the simulator's :data:`~softarm_sim.models.cylinders.ARRIVE`,
 #: in feedback units (0..4095 over the actuator's stroke).
 _ARRIVE_UNITS = ARRIVE / ACTUATOR_STROKE * jrk.TARGET_MAX
+
+
+@functools.lru_cache(maxsize=16)
+def _loop(tau: float, speed_units: float) -> JrkLoop:
+    """The position loop of time constant ``tau`` (s) and speed limit ``speed_units`` (units/s)."""
+    return JrkLoop(1.0 / tau, speed_units, arrive=_ARRIVE_UNITS)
 #: Longest step the position loop integrates at once, s: a device is advanced to the wire time of
 #: each byte it receives, and may have been idle (no bytes) for any time before it.
 MAX_STEP = 0.01
@@ -126,7 +133,7 @@ class JrkDevice:
         if self.error_flags_halting or self.dead:
             self.duty_cycle = 0
             return
-        loop = JrkLoop(1.0 / self.tau, self.speed_units, arrive=_ARRIVE_UNITS)
+        loop = _loop(self.tau, self.speed_units)
         dx = loop.displacement(self.target - self.feedback, loop.decay(dt, MATH), loop.step_limit(dt), MATH)
         self.feedback += dx
         self.duty_cycle = int(round(jrk.DUTY_CYCLE_MAX * dx / dt / self.speed_units))
