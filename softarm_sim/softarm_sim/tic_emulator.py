@@ -4,7 +4,8 @@ Parses the Tic's serial protocol with the codec the driver uses (:mod:`softarm.p
 compact and Pololu protocol, device number, optional CRC-7. The emulated Tic starts as a real one
 in serial control mode: de-energized ("intentionally de-energized") with "safe start violation"
 set and "position uncertain"; it moves only when energized with no error. Position control
-follows a trapezoidal profile at the max speed / acceleration set over serial; "Go home" runs
+follows the simulated stage's trapezoidal profile (:func:`softarm_sim.models.stage.profile_step`,
+in microsteps) at the max speed / acceleration / deceleration set over serial; "Go home" runs
 toward a limit switch at ``home_switch`` microsteps and sets position 0 there; "Halt and set
 position", "Halt and hold", "Reset command timeout" (the command timeout error stops the motor
 after ``command_timeout`` s without one, or without a new target: the soft-error response
@@ -18,8 +19,6 @@ Run: ``tic_emulator --link /tmp/tic0`` or ``tic_emulator --tcp 5761``.
 from __future__ import annotations
 
 import argparse
-import math
-import signal
 import sys
 import threading
 import time
@@ -27,7 +26,8 @@ from dataclasses import dataclass, field
 
 from softarm.protocols import tic
 from softarm.protocols.pololu import FramingError, Packet
-from softarm_sim.serial_emulation import PacedSerialServer
+from softarm_sim.models.stage import coast, profile_step
+from softarm_sim.serial_emulation import PacedSerialServer, ServedEmulator
 
 B = tic.ErrorBit
 #: Longest step the motion profile integrates at once, s: a Tic is advanced to the wire time of
@@ -114,32 +114,22 @@ class TicDevice:
         dec = (self.max_decel or self.max_accel) / tic.ACCEL_UNITS_PER_S2
         if self.error_status or self.dead:
             # a soft error decelerates the motor to a stop (the Tic's default soft-error response)
-            v_des = 0.0
+            wanted = 0.0
         elif self.homing is not None:
-            v_des = vmax if self.homing else -vmax
+            wanted = vmax if self.homing else -vmax
             if (not self.homing and self.position <= self.home_switch) or (self.homing and self.position >= self.home_switch):
                 self.position, self.velocity, self.homing = 0.0, 0.0, None
                 self.target_position, self.position_uncertain, self.planning_mode = 0, False, 0
                 return
         elif self.planning_mode == 1:
-            err = self.target_position - self.position
-            v_des = math.copysign(min(vmax, math.sqrt(2 * dec * abs(err))), err) if err else 0.0
-            if abs(err) < 1.0 and abs(self.velocity) <= dec * dt + 1e-9:
-                self.position, self.velocity = float(self.target_position), 0.0
-                return
+            self.position, self.velocity = profile_step(self.position, self.velocity, float(self.target_position),
+                                                        vmax, acc, dec, dt)
+            return
         elif self.planning_mode == 2:
-            v_des = max(-vmax, min(vmax, self.target_velocity / tic.SPEED_UNITS_PER_S))
+            wanted = max(-vmax, min(vmax, self.target_velocity / tic.SPEED_UNITS_PER_S))
         else:
-            v_des = 0.0
-        a = acc if abs(v_des) > abs(self.velocity) else dec
-        dv = max(-a * dt, min(a * dt, v_des - self.velocity))
-        v_new = self.velocity + dv
-        x_new = self.position + 0.5 * (self.velocity + v_new) * dt
-        if self.planning_mode == 1 and not self.homing and not self.error_status:
-            err0 = self.target_position - self.position
-            if err0 and (self.target_position - x_new) * err0 <= 0:   # passed the target: arrive
-                x_new, v_new = float(self.target_position), 0.0
-        self.position, self.velocity = x_new, v_new
+            wanted = 0.0
+        self.position, self.velocity = coast(self.position, self.velocity, wanted, acc, dec, dt)
 
     def variables(self) -> bytes:
         b = bytearray(0x60)
@@ -279,7 +269,7 @@ class TicBus:
                 d.step(t)
 
 
-class TicEmulator:
+class TicEmulator(ServedEmulator):
     """A :class:`TicBus` behind a :class:`~softarm_sim.serial_emulation.PacedSerialServer`."""
 
     def __init__(self, device_number: int = 14, crc: bool = False, baud: int = 115200,
@@ -294,23 +284,6 @@ class TicEmulator:
         """The Tic, advanced to now (between bytes it does not step itself)."""
         self.bus.advance(time.monotonic())
         return self._device
-
-    @property
-    def url(self) -> str:
-        return self.server.url
-
-    def start(self) -> 'TicEmulator':
-        self.server.start()
-        return self
-
-    def stop(self) -> None:
-        self.server.stop()
-
-    def __enter__(self) -> 'TicEmulator':
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
 
 def make_emulator(**kwargs) -> TicEmulator:
@@ -331,18 +304,7 @@ def main(args=None) -> int:
     ns = p.parse_args(sys.argv[1:] if args is None else args)
     emu = TicEmulator(ns.device_number, ns.crc, ns.baud, 'tcp' if ns.tcp is not None else 'pty',
                       ns.link, ns.tcp or 0, ns.host, ns.home_switch, ns.command_timeout)
-    done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
-    emu.start()
-    print(f'tic_emulator serving device {ns.device_number} on {emu.url}', flush=True)
-    try:
-        while not done.wait(0.2):
-            pass
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.stop()
-    return 0
+    return emu.serve(f'tic_emulator serving device {ns.device_number} on {{url}}')
 
 
 if __name__ == '__main__':
