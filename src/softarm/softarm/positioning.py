@@ -10,17 +10,36 @@
   angle, so that no sequence of goals ever leaves the range.
 * :class:`ApproachMonitor` — when the approach loop ends: at the goal, at the iteration limit,
   or when the tip stops getting closer (contact).
+* :func:`goal_point` — the end-effector goal of a request: target plus T_offset, validated.
+* :func:`plan_shape` — the IK plan with the base at its measured curvature, the better of two
+  starts (the minimal-strain branch whatever the warm start).
+* :func:`plan_iteration` — one iteration's plan: aimed at the corrected goal, else the goal,
+  else the nearest reachable tip, or the reason the goal is unreachable.
+* :class:`ReplanGate` — the re-plan-mid-move rules: a base that moved by more than a threshold,
+  no sooner than a minimum interval, and only once the base is at rest over a quiet window.
+* :func:`steady_state_correction` — the target correction after a settled shape goal (the
+  active segments' measured miss).
+* :func:`shape_failure_is_fatal` — which ``arm/shape`` aborts end the goal.
+
+Planar coordinates, units and frames are those of :mod:`softarm.ik` (m, 1/m, rad; segment 0 is
+the passive base).
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from softarm.ik import IKResult, inverse_kin, planar_tip_derivatives
+from softarm.kinematics import planar_to_base
+
 __all__ = ['StageLimitError', 'stage_range', 'stage_angle_within', 'sagittal_target',
-           'ApproachMonitor']
+           'ApproachMonitor', 'GoalError', 'goal_point', 'tip_position', 'plan_shape',
+           'IterationPlan', 'plan_iteration', 'ReplanGate', 'steady_state_correction',
+           'shape_failure_is_fatal']
 
 TWO_PI = 2.0 * math.pi
 _SNAP = 1e-9
@@ -152,3 +171,184 @@ class ApproachMonitor:
             return 'iterations', (f'iteration limit {self.max_iterations} reached: '
                                   f'{distance * 1e3:.2f} mm from the goal')
         return None, ''
+
+
+class GoalError(ValueError):
+    """A ``arm/move_to_point`` request that cannot be served as given (the reason in the text)."""
+
+
+def goal_point(target: ArrayLike, offset: ArrayLike, default_offset: ArrayLike) -> np.ndarray:
+    """The end-effector goal: ``target`` plus T_offset (``moveToObject``), in ``arm_base``, m.
+
+    :param target: (3,) the object's centre, m. :param offset: (3,) the request's T_offset, m;
+        all zero means ``default_offset`` (the node's ``target_offset``).
+    :raises GoalError: for a non-finite target or offset.
+    """
+    off = np.asarray(offset, dtype=float).reshape(3)
+    if not np.any(off):
+        off = np.asarray(default_offset, dtype=float).reshape(3)
+    tgt = np.asarray(target, dtype=float).reshape(3)
+    goal = tgt + off
+    if not np.all(np.isfinite(goal)):
+        raise GoalError(f'invalid goal: target and offset must be finite, got target '
+                        f'{tgt.tolist()}, offset {off.tolist()}')
+    return goal
+
+
+def tip_position(kappa: ArrayLike, lengths: ArrayLike, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The tip (Algorithm 4): planar ``(x, y)`` (2,) and in ``arm_base`` (3,), m.
+
+    :param kappa: (N,) 1/m. :param lengths: (N,) m. :param gamma: stage angle, rad.
+    """
+    tip, _, _, _ = planar_tip_derivatives(kappa, lengths, hessian=False)
+    return tip, planar_to_base(tip, gamma)
+
+
+def plan_shape(goal_xy: ArrayLike, kappa_meas: ArrayLike, lengths: ArrayLike, kappa_bounds,
+               kappa_init: ArrayLike | None = None) -> IKResult:
+    """IK with the base at its measured curvature: the better of a solve warm-started from the
+    measured configuration (or ``kappa_init``'s active part) and, when that one succeeds, one
+    from the IK's own start.
+
+    The IK is a local solver and the minimal-strain problem has more than one local minimum (an
+    S-shaped branch beside the C): warm-started from a shape met mid-move it can settle on the
+    strained branch, and successive plans would jump between branches. The lower objective of
+    the two keeps every plan the minimal-strain one; an unreachable goal stays one solve.
+
+    :param goal_xy: (2,) planar goal, m. :param kappa_meas: (N,) measured curvature, 1/m (its
+        base, index 0, is held). :param lengths: (N,) m. :param kappa_bounds: ``(lo, hi)`` (N,).
+    :param kappa_init: (N,) or None, the warm start's active curvatures, 1/m.
+    """
+    kappa_meas = np.asarray(kappa_meas, dtype=float)
+    init = kappa_meas if kappa_init is None else np.concatenate(
+        [kappa_meas[:1], np.asarray(kappa_init, dtype=float)[1:]])
+    args = (float(goal_xy[0]), float(goal_xy[1]), float(kappa_meas[0]), lengths)
+    warm = inverse_kin(*args, kappa_bounds=kappa_bounds, kappa_init=init)
+    if not warm.success:
+        return warm           # it has tried the IK's own seeds already
+    cold = inverse_kin(*args, kappa_bounds=kappa_bounds)
+    return cold if cold.success and cold.objective < warm.objective else warm
+
+
+@dataclass
+class IterationPlan:
+    """One iteration's plan (:func:`plan_iteration`).
+
+    :ivar plan: the IK result. :ivar aim: (2,) the planar point aimed at, m.
+    :ivar correction: (2,) the target correction in use (zeroed when dropped), m.
+    :ivar unreachable: the reason the goal ends, or None. :ivar nearest: True when the plan is
+        the nearest reachable tip of a goal just outside the envelope.
+    """
+
+    plan: IKResult
+    aim: np.ndarray
+    correction: np.ndarray
+    unreachable: str | None = None
+    nearest: bool = False
+
+
+def plan_iteration(goal_xy: ArrayLike, correction: ArrayLike, kappa_meas: ArrayLike, lengths: ArrayLike,
+                   kappa_bounds, max_correction: float) -> IterationPlan:
+    """Plan one iteration of Algorithm 5's loop.
+
+    Aims at ``goal + correction``; when that is out of reach, drops the correction and aims at
+    the goal. A goal missed by at most ``max_correction`` (the passive base has moved the
+    envelope a little past it: gravity, contact) is planned as the nearest reachable tip (the
+    base may come back, and the approach monitor ends the loop if nothing improves); a larger
+    miss is the goal's end, with the reason.
+
+    :param goal_xy: (2,) m. :param correction: (2,) m. :param kappa_meas: (N,) 1/m.
+    :param lengths: (N,) m. :param kappa_bounds: ``(lo, hi)``. :param max_correction: m.
+    """
+    goal_xy = np.asarray(goal_xy, dtype=float)
+    correction = np.array(correction, dtype=float)
+    aim = goal_xy + correction
+    plan = plan_shape(aim, kappa_meas, lengths, kappa_bounds)
+    if not plan.success and np.any(correction):
+        aim = goal_xy
+        correction[:] = 0.0
+        plan = plan_shape(aim, kappa_meas, lengths, kappa_bounds)
+    out = IterationPlan(plan, aim, correction)
+    if not plan.success:
+        if plan.residual > max_correction:
+            out.unreachable = (f'unreachable with the measured base curvature '
+                               f'{float(np.asarray(kappa_meas)[0]):.3f} 1/m ({plan.message})')
+        else:
+            out.nearest = True
+    return out
+
+
+@dataclass
+class ReplanGate:
+    """Whether a new measurement mid-move calls for a new plan (the positioner's step 3).
+
+    A plan depends on the measurement only through the passive base's curvature, so a re-plan
+    is due when the base moved more than ``base_change`` from the one the running plan was made
+    for, no sooner than ``min_interval`` after the last plan, and (``quiet_window`` > 0) only
+    when a whole window has passed since that plan and the base moved less than
+    ``base_change`` over the last window: the plan is a statics one, and a plan made from a
+    swinging base's measurement changes the load and swings it back (a limit cycle).
+
+    :ivar base_change: 1/m (0: never re-plan). :ivar min_interval: s. :ivar quiet_window: s.
+    Times are any monotonic clock in s (the node's).
+    """
+
+    base_change: float
+    min_interval: float
+    quiet_window: float
+    base: float = math.nan           #: the base the running plan was made for, 1/m
+    last_plan: float = -math.inf     #: time of that plan, s
+    recent: deque = field(default_factory=deque)   #: (time s, base 1/m) within the window
+
+    @property
+    def enabled(self) -> bool:
+        return self.base_change > 0
+
+    def planned(self, now: float, base: float) -> None:
+        """A plan for base curvature ``base`` (1/m) was sent at ``now`` (s)."""
+        self.base = float(base)
+        self.last_plan = float(now)
+
+    def due(self, now: float, base: float) -> bool:
+        """Record a measured base ``base`` (1/m) at ``now`` (s); whether to re-plan now."""
+        b = float(base)
+        self.recent.append((now, b))
+        while self.recent and self.recent[0][0] < now - self.quiet_window:
+            self.recent.popleft()
+        if abs(b - self.base) <= self.base_change or now - self.last_plan < self.min_interval:
+            return False
+        if self.quiet_window > 0 and (
+                now - self.last_plan < self.quiet_window
+                or max(v for _, v in self.recent) - min(v for _, v in self.recent) > self.base_change):
+            return False              # the base is swinging: its measurement is no plan's base
+        return True
+
+
+def steady_state_correction(kappa_meas: ArrayLike, kappa_sent: ArrayLike, lengths: ArrayLike,
+                            tip_xy: ArrayLike, max_correction: float) -> np.ndarray:
+    """The target correction after a settled shape goal, (2,) planar, m.
+
+    The miss is the active segments' alone: the last plan's tip with the base as measured now,
+    minus the measured tip (the base's own change is already in the next plan). It estimates the
+    steady-state offset itself (aim = goal + correction), so it replaces the previous one;
+    its length is capped at ``max_correction``.
+
+    :param kappa_meas: (N,) measured now, 1/m. :param kappa_sent: (N,) the last shape goal, 1/m.
+    :param lengths: (N,) m. :param tip_xy: (2,) measured planar tip, m. :param max_correction: m.
+    """
+    kappa_meas = np.asarray(kappa_meas, dtype=float)
+    planned = np.concatenate([kappa_meas[:1], np.asarray(kappa_sent, dtype=float)[1:]])
+    want, _, _, _ = planar_tip_derivatives(planned, lengths, hessian=False)
+    correction = want - np.asarray(tip_xy, dtype=float)
+    nrm = float(np.linalg.norm(correction))
+    if nrm > max_correction:
+        correction *= max_correction / nrm
+    return correction
+
+
+def shape_failure_is_fatal(aborted: bool, message: str) -> bool:
+    """Whether an ``arm/shape`` result ends the positioning goal: an abort for an invalid goal,
+    no measured state or a latched stop. Any other end (succeeded, or not settled, e.g. in
+    contact) leaves the loop to judge by the tip."""
+    return aborted and (message.startswith('invalid goal') or message.startswith('no valid arm/state')
+                        or 'stopped (latched)' in message)

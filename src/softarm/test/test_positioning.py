@@ -129,3 +129,116 @@ def test_approach_monitor():
     assert m.update(0.05)[0] is None and m.update(0.02)[0] is None
     assert m.update(0.01)[0] == 'iterations'
     assert ApproachMonitor(0.002, 3).update(0.0015)[0] == 'reached'
+
+
+# --------------------------------------------------------------------------- the approach policy
+
+from softarm.arm import ArmSpec                                          # noqa: E402
+from softarm.ik import inverse_kin, planar_bounds_from_spec, planar_tip_derivatives   # noqa: E402
+from softarm.positioning import (GoalError, ReplanGate, goal_point, plan_iteration,   # noqa: E402
+                                 plan_shape, shape_failure_is_fatal, steady_state_correction,
+                                 tip_position)
+
+SPEC = ArmSpec.default()
+L = np.asarray(SPEC.total_lengths, dtype=float)
+BOUNDS = planar_bounds_from_spec(SPEC)
+
+
+def test_goal_point_adds_the_offset_or_the_default_and_refuses_non_finite():
+    assert goal_point([0.1, 0, 0.4], [0, 0, 0.01], [0, 0, 0.5]).tolist() == pytest.approx([0.1, 0, 0.41])
+    assert goal_point([0.1, 0, 0.4], [0, 0, 0], [0, 0, 0.02]).tolist() == pytest.approx([0.1, 0, 0.42])
+    with pytest.raises(GoalError, match='must be finite'):
+        goal_point([math.nan, 0, 0.4], [0, 0, 0], [0, 0, 0])
+    with pytest.raises(GoalError, match='must be finite'):
+        goal_point([0.1, 0, 0.4], [math.inf, 0, 0], [0, 0, 0])
+
+
+def test_plans_are_the_minimal_strain_branch_whatever_the_warm_start():
+    """A warm start from an S-shaped configuration (met mid-move) lands the local IK on the
+    strained branch; the plan is still the minimal-strain one."""
+    goal = np.array([0.0376, -0.4920])
+    s_shape = np.array([-1.02, 3.684, -3.014, 3.907])
+    warm = inverse_kin(*goal, s_shape[0], L, kappa_bounds=BOUNDS, kappa_init=s_shape)
+    cold = inverse_kin(*goal, s_shape[0], L, kappa_bounds=BOUNDS)
+    assert warm.success and cold.success and warm.objective > 2 * cold.objective   # two branches
+    plan = plan_shape(goal, s_shape, L, BOUNDS)
+    assert plan.success and plan.objective == pytest.approx(cold.objective)
+    straight = np.array([s_shape[0], 0.0, 0.0, 0.0])
+    plan = plan_shape(goal, straight, L, BOUNDS, kappa_init=s_shape)
+    assert plan.objective == pytest.approx(cold.objective)
+
+
+def test_plan_iteration_drops_a_correction_out_of_reach_and_refuses_far_goals():
+    base = np.array([0.3, 0.0, 0.0, 0.0])
+    goal, _ = tip_position([0.3, 4.0, -3.0, 8.0], L, 0.0)
+    it = plan_iteration(goal, [0.001, 0.0], base, L, BOUNDS, 0.03)
+    assert it.plan.success and it.unreachable is None and not it.nearest
+    assert it.aim == pytest.approx(goal + [0.001, 0.0]) and it.correction.tolist() == [0.001, 0.0]
+    tip, _, _, _ = planar_tip_derivatives(it.plan.kappa, L, hessian=False)
+    assert np.linalg.norm(tip - it.aim) < 1e-5 and it.plan.kappa[0] == pytest.approx(0.3)
+    # straight down at full length: any correction is out of reach, the goal itself is not
+    down = np.array([0.0, -float(np.sum(L))])
+    it = plan_iteration(down, [0.0, -0.01], np.zeros(4), L, BOUNDS, 0.03)
+    assert it.correction.tolist() == [0.0, 0.0] and it.aim.tolist() == down.tolist()
+    it = plan_iteration([0.0, 0.2], [0.0, 0.0], base, L, BOUNDS, 0.03)     # above the base
+    assert it.unreachable and 'unreachable with the measured base curvature 0.300 1/m' in it.unreachable
+
+
+def test_steady_state_correction_is_the_active_segments_miss_capped():
+    lengths = L
+    sent = np.array([0.0, 2.0, -1.0, 3.0])
+    meas = np.array([0.5, 2.1, -1.2, 2.9])          # another base, the active segments biased
+    tip_meas, _, _, _ = planar_tip_derivatives(meas, lengths, hessian=False)
+    c = steady_state_correction(meas, sent, lengths, tip_meas, 1.0)
+    want, _, _, _ = planar_tip_derivatives([0.5, 2.0, -1.0, 3.0], lengths, hessian=False)
+    assert c == pytest.approx(want - tip_meas)
+    cap = 0.5 * float(np.linalg.norm(c))
+    capped = steady_state_correction(meas, sent, lengths, tip_meas, cap)
+    assert np.linalg.norm(capped) == pytest.approx(cap) and capped == pytest.approx(0.5 * c)
+    tip_sent, _, _, _ = planar_tip_derivatives(sent, lengths, hessian=False)
+    assert steady_state_correction(sent, sent, lengths, tip_sent, 0.03) == pytest.approx([0.0, 0.0], abs=1e-12)
+
+
+def test_replan_gate_thresholds():
+    gate = ReplanGate(base_change=0.1, min_interval=0.2, quiet_window=0.0)
+    gate.planned(0.0, 0.3)
+    assert not gate.due(0.5, 0.35)            # the base barely moved
+    assert not gate.due(0.1, 0.6)             # too soon after the plan
+    assert gate.due(0.5, 0.6)
+    assert not ReplanGate(0.0, 0.0, 0.0).enabled and gate.enabled
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=5, max_size=60), st.floats(0.05, 0.5), st.floats(0.2, 2.0))
+def test_replan_gate_replans_only_at_rest_for_a_moved_base(bases, change, window):
+    """Whatever the measured bases (one each 0.05 s): a re-plan is due only when the base moved
+    more than the threshold from the plan's, a window has passed since it, and the base stayed
+    within the threshold over the whole last window."""
+    gate = ReplanGate(change, 0.0, window)
+    gate.planned(0.0, 0.0)
+    seen = []
+    for i, b in enumerate(bases, start=1):
+        now = 0.05 * i
+        seen.append((now, b))
+        if gate.due(now, b):
+            last = [v for t, v in seen if t >= now - window]
+            assert abs(b - gate.base) > change and now - gate.last_plan >= window
+            assert max(last) - min(last) <= change
+            gate.planned(now, b)
+
+
+def test_replan_gate_waits_for_a_swinging_base_to_rest():
+    gate = ReplanGate(0.1, 0.2, 1.0)
+    gate.planned(0.0, 0.3)
+    t = np.arange(0.02, 3.0, 0.02)
+    swing = np.where(t < 1.0, -0.1 + 0.5 * np.sin(2 * np.pi * t / 0.4), -0.1)
+    due = [float(tt) for tt, b in zip(t, swing) if gate.due(float(tt), float(b))]
+    assert due and due[0] >= 2.0 - 1e-9            # a whole quiet window after the swing ended
+
+
+def test_which_shape_failures_end_the_goal():
+    assert shape_failure_is_fatal(True, 'invalid goal: curvature must be finite')
+    assert shape_failure_is_fatal(True, 'no valid arm/state for 2 s')
+    assert shape_failure_is_fatal(True, 'cylinders stopped (latched): goal aborted')
+    assert not shape_failure_is_fatal(True, 'not within tolerance for 1 s by 15 s after t_f')
+    assert not shape_failure_is_fatal(False, 'invalid goal')
