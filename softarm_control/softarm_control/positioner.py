@@ -52,18 +52,20 @@ Brings the end effector to a point in 3-D:
    goals are canceled; goals are refused while either is stopped (both topics reliable, as the
    drivers and ``sim_hardware`` publish them).
 
+The policy (goal point, plans, re-plan rules, target correction, approach monitoring) is
+:mod:`softarm.positioning`; this node adapts it to the actions and topics.
+
 Never blocking: the execute callback is a coroutine awaiting futures (action client futures,
-"next arm/state", a deadline watchdog, the cancel request), so one goal is served while the
-executor keeps spinning; callbacks are in a reentrant group, ``main`` spins a
+"next arm/state", deadlines, the cancel request; :mod:`softarm_ros.futures`), so one goal is
+served while the executor keeps spinning; callbacks are in a reentrant group, ``main`` spins a
 ``MultiThreadedExecutor``. One goal at a time: a new goal preempts (aborts) the running one.
 """
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 import math
 import threading
-from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 from action_msgs.msg import GoalStatus
@@ -79,14 +81,16 @@ from softarm_msgs.msg import ArmState, CylinderState, StageState
 # its 7.1 MultiThreadedExecutor busy-loops with the GIL held (rclpy#1452)
 from softarm_ros.actions import ActionClient
 from softarm_ros.executors import MultiThreadedExecutor
+from softarm_ros.futures import Deadlines, Interrupted, Latest, first, settle, wait_for
 from softarm_ros.node import run
 from softarm_ros.params import declare, param
 from softarm_ros.safety import StopsSeen
 
 from softarm.arm import ArmSpec
-from softarm.ik import inverse_kin, planar_bounds_from_spec, planar_tip_derivatives
-from softarm.kinematics import planar_to_base
-from softarm.positioning import ApproachMonitor, StageLimitError, sagittal_target, stage_angle_within
+from softarm.ik import planar_bounds_from_spec
+from softarm.positioning import (ApproachMonitor, GoalError, ReplanGate, StageLimitError, goal_point,
+                                 plan_iteration, plan_shape, sagittal_target, shape_failure_is_fatal,
+                                 stage_angle_within, steady_state_correction, tip_position)
 from softarm_control.conversions import arm_state_to_numpy
 
 __all__ = ['Positioner', 'PositionerParams', 'make_node', 'main']
@@ -162,10 +166,7 @@ class Positioner(Node):
         self.params = p = declare(self, PositionerParams)
         self.spec = ArmSpec.from_yaml(p.arm_file) if p.arm_file else ArmSpec.default()
         self._lock = threading.RLock()
-        self._state = None                     # latest valid MeasuredState
-        self._state_seq = 0                    # count of valid arm/state received
-        self._waiters: list[tuple[int, Future]] = []   # (seq after which to wake, future)
-        self._deadlines: list[tuple[float, Future]] = []
+        self._states: Latest = Latest()        # valid MeasuredStates, counted
         self._active = None                    # the running goal's _Run
         self._stopped = StopsSeen()            # the latched stops the drivers report
         self._stage_state: StageState | None = None    # latest stage/state (angle, range)
@@ -178,7 +179,7 @@ class Positioner(Node):
                                  callback_group=self._group)
         self._shape = ActionClient(self, ShapeTarget, 'arm/shape', callback_group=self._group)
         self._stage = ActionClient(self, RotateStage, 'stage/rotate', callback_group=self._group)
-        self._timer = self.create_timer(0.02, self._on_timer, callback_group=self._group)
+        self._deadlines = Deadlines(self, 0.02, callback_group=self._group)
         self._server = ActionServer(self, MoveToPoint, 'arm/move_to_point', self._execute,
                                     goal_callback=lambda _g: GoalResponse.ACCEPT,
                                     cancel_callback=self._on_cancel, callback_group=self._group)
@@ -187,10 +188,15 @@ class Positioner(Node):
             f'{p.max_iterations} iterations, offset {list(p.target_offset)} m, '
             f'target correction {"on" if p.correct_target else "off"}')
 
-    # ------------------------------------------------------------------ waiting without blocking
+    @property
+    def _state(self):
+        """The latest valid measured state, or None."""
+        return self._states.value
+
+    # ------------------------------------------------------------------ subscriptions, cancel
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._deadlines.now()
 
     def _on_state(self, msg: ArmState) -> None:
         m = arm_state_to_numpy(msg, self.spec.n_segments)
@@ -198,23 +204,12 @@ class Positioner(Node):
             return
         if m.length.shape != (self.spec.n_segments,) or not np.all(m.length > 0):
             m = dataclasses.replace(m, length=np.asarray(self.spec.total_lengths, dtype=float))
-        with self._lock:
-            self._state = m
-            self._state_seq += 1
-            wake = [f for seq, f in self._waiters if self._state_seq > seq]
-            self._waiters = [(seq, f) for seq, f in self._waiters if self._state_seq <= seq]
-        for f in wake:
-            if not f.done():
-                f.set_result(m)
+        self._states.push(m)
 
     def _on_stage_state(self, msg: StageState) -> None:
         with self._lock:
             self._stage_state = msg
         self._on_stopped('stage', msg.stopped)
-
-    def _stop_reason(self) -> str | None:
-        """Why goals are refused now (a latched stop), or None."""
-        return self._stopped.reason()
 
     def _on_stopped(self, which: str, stopped: bool) -> None:
         """On the edge to ``stopped``: end the running goal (its children are canceled)."""
@@ -229,15 +224,6 @@ class Positioner(Node):
             run.stopped.set_result(f'{which} stopped (latched): goal aborted, its arm/shape and '
                                    'stage/rotate goals canceled')
 
-    def _on_timer(self) -> None:
-        now = self._now()
-        with self._lock:
-            due = [f for t, f in self._deadlines if t <= now]
-            self._deadlines = [(t, f) for t, f in self._deadlines if t > now and not f.done()]
-        for f in due:
-            if not f.done():
-                f.set_result('timeout')
-
     def _on_cancel(self, _handle) -> CancelResponse:
         with self._lock:
             run = self._active
@@ -245,74 +231,44 @@ class Positioner(Node):
             run.cancel.set_result('cancel')
         return CancelResponse.ACCEPT
 
+    # ------------------------------------------------------------------ waiting without blocking
+
     async def _wait(self, run: '_Run', fut: Future, timeout: float, what: str):
-        """Await ``fut``; raise on cancel (canceled) or after ``timeout`` s of node time."""
-        wake = Future()
-        deadline = Future()
-
-        def done(f: Future, tag: str) -> None:
-            if not wake.done():
-                wake.set_result(tag)
-
-        fut.add_done_callback(lambda f: done(f, 'ok'))
-        run.cancel.add_done_callback(lambda f: done(f, 'cancel'))
-        run.preempt.add_done_callback(lambda f: done(f, 'preempt'))
-        run.stopped.add_done_callback(lambda f: done(f, 'stopped'))
-        deadline.add_done_callback(lambda f: done(f, 'timeout'))
-        with self._lock:
-            self._deadlines.append((self._now() + timeout, deadline))
-        tag = await wake
-        if tag == 'cancel':
-            raise _Aborted('canceled', f'canceled while waiting for {what}')
-        if tag == 'preempt':
-            raise _Aborted('aborted', 'preempted by a new goal')
-        if tag == 'stopped':
-            raise _Aborted('aborted', run.stopped.result())
-        if tag == 'timeout':
-            raise TimeoutError(f'no {what} within {timeout:g} s')
-        return fut.result()
+        """Await ``fut``; raise on cancel (canceled), preemption or a stop (aborted) or after
+        ``timeout`` s of node time (TimeoutError)."""
+        try:
+            return await wait_for(fut, self._deadlines, timeout, what, run.interrupts())
+        except Interrupted as exc:
+            if exc.name == 'cancel':
+                raise _Aborted('canceled', f'canceled while waiting for {what}') from None
+            if exc.name == 'preempt':
+                raise _Aborted('aborted', 'preempted by a new goal') from None
+            raise _Aborted('aborted', exc.value) from None
 
     async def _next_state(self, run: '_Run', after_seq: int | None = None):
-        with self._lock:
-            seq = self._state_seq if after_seq is None else after_seq
-            fut = Future()
-            if self._state_seq > seq and self._state is not None:
-                fut.set_result(self._state)
-            else:
-                self._waiters.append((seq, fut))
         try:
-            return await self._wait(run, fut, self.params.state_timeout, 'valid arm/state')
+            return await self._wait(run, self._states.after(after_seq), self.params.state_timeout,
+                                    'valid arm/state')
         except TimeoutError as exc:
             raise _Aborted('aborted', str(exc)) from exc
 
+    async def _server_ready(self, run: '_Run', client: ActionClient, name: str) -> bool:
+        deadline = self._now() + self.params.server_timeout
+        while not client.server_is_ready():
+            if self._now() > deadline:
+                return False
+            try:
+                await self._wait(run, self._deadlines.after(0.05), 1.0, f'{name} server')
+            except TimeoutError:
+                pass
+        return True
+
     # ------------------------------------------------------------------ the algorithm
 
-    def _planar_bounds(self, lengths: np.ndarray):
-        return planar_bounds_from_spec(self.spec, lengths)
-
-    def _tip(self, state) -> tuple[np.ndarray, np.ndarray]:
-        """(planar (2,), arm_base (3,)) tip of a measured state (Algorithm 4)."""
-        tip, _, _, _ = planar_tip_derivatives(state.curvature, state.length, hessian=False)
-        return tip, planar_to_base(tip, state.gamma)
-
     def _plan(self, state, goal_xy: np.ndarray, kappa_init=None):
-        """IK with the base at its measured curvature: the better of a solve warm-started from
-        the measured configuration (or ``kappa_init``) and, when that one succeeds, one from the
-        IK's own start.
-
-        The IK is a local solver and the minimal-strain problem has more than one local
-        minimum (an S-shaped branch beside the C): warm-started from a shape met mid-move it
-        can settle on the strained branch, and successive plans then jumped between branches.
-        The lower objective of the two keeps every plan the minimal-strain one.
-        """
-        lo, hi = self._planar_bounds(state.length)
-        init = state.curvature if kappa_init is None else np.concatenate([state.curvature[:1], kappa_init[1:]])
-        args = (float(goal_xy[0]), float(goal_xy[1]), float(state.curvature[0]), state.length)
-        warm = inverse_kin(*args, kappa_bounds=(lo, hi), kappa_init=init)
-        if not warm.success:
-            return warm           # it has tried the IK's own seeds already; unreachable stays fast
-        cold = inverse_kin(*args, kappa_bounds=(lo, hi))
-        return cold if cold.success and cold.objective < warm.objective else warm
+        """:func:`softarm.positioning.plan_shape` from a measured state, in the spec's limits."""
+        return plan_shape(goal_xy, state.curvature, state.length,
+                          planar_bounds_from_spec(self.spec, state.length), kappa_init)
 
     async def _execute(self, handle) -> MoveToPoint.Result:
         run = _Run(handle)
@@ -351,21 +307,19 @@ class Positioner(Node):
     def _result(self, run: '_Run', success: bool, message: str) -> MoveToPoint.Result:
         r = MoveToPoint.Result(success=bool(success), message=message, iterations=run.iterations)
         st = self._state
+        r.distance = math.nan
         if st is not None:
-            _, tip3 = self._tip(st)
+            _, tip3 = tip_position(st.curvature, st.length, st.gamma)
             r.reached = Point(x=float(tip3[0]), y=float(tip3[1]), z=float(tip3[2]))
             r.curvature = [float(k) for k in st.curvature]
             if run.target is not None:
                 r.distance = float(np.linalg.norm(tip3 - run.target))
-            else:
-                r.distance = math.nan
-        else:
-            r.distance = math.nan
         return r
 
     async def _cancel_children(self, run: '_Run') -> None:
         """Cancel the running arm/shape and stage/rotate goals, if any, and await the servers'
         answers (at most ``server_timeout`` s), so that the result is sent after they stopped."""
+        timeout = self.params.server_timeout
         pending = []
         for send_attr, goal_attr in (('shape_send', 'shape_goal'), ('stage_send', 'stage_goal')):
             send = getattr(run, send_attr)
@@ -373,8 +327,7 @@ class Positioner(Node):
             if send is not None and getattr(run, goal_attr) is None:
                 # canceled while the server's answer to our goal was on its way: the goal may be
                 # accepted and running there, so wait for the answer and cancel that goal too
-                if not send.done():
-                    await self._wake_on(send)
+                await settle(send, self._deadlines, timeout)
                 gh = send.result() if send.done() else None
                 if gh is not None and gh.accepted:
                     setattr(run, goal_attr, gh)
@@ -384,37 +337,26 @@ class Positioner(Node):
                 pending.append(gh.cancel_goal_async())
         run.shape_goal = run.stage_goal = None
         for fut in pending:
-            await self._wake_on(fut)
-
-    async def _wake_on(self, fut: Future) -> None:
-        """Await ``fut`` being done, or ``server_timeout`` s of node time, whichever is first."""
-        wake = Future()
-        fut.add_done_callback(lambda _f, w=wake: w.done() or w.set_result('ok'))
-        with self._lock:
-            self._deadlines.append((self._now() + self.params.server_timeout, wake))
-        await wake
+            await settle(fut, self._deadlines, timeout)
 
     async def _move(self, run: '_Run') -> tuple[str, str]:
         p = self.params
         with self._lock:
-            stop = self._stop_reason()
+            stop = self._stopped.reason()
         if stop is not None:
             return 'aborted', stop
         req = run.handle.request
-        offset = np.array([req.offset.x, req.offset.y, req.offset.z], dtype=float)
-        if not np.any(offset):
-            offset = np.asarray(p.target_offset)
-        target = np.array([req.target.x, req.target.y, req.target.z], dtype=float) + offset
-        if not np.all(np.isfinite(target)):
-            return 'aborted', (f'invalid goal: target and offset must be finite, got target '
-                               f'{[req.target.x, req.target.y, req.target.z]}, offset {offset.tolist()}')
+        try:
+            target = goal_point([req.target.x, req.target.y, req.target.z],
+                                [req.offset.x, req.offset.y, req.offset.z], p.target_offset)
+        except GoalError as exc:
+            return 'aborted', str(exc)
         tol = float(req.tolerance) if req.tolerance > 0 else p.tolerance
         max_it = int(req.max_iterations) if req.max_iterations > 0 else p.max_iterations
         if not math.isfinite(tol) or tol < 0:
             return 'aborted', f'invalid goal: tolerance must be finite and >= 0, got {req.tolerance}'
         run.target = target
-        with self._lock:
-            state = self._state
+        state = self._state
         if state is None:
             try:
                 state = await self._next_state(run)
@@ -438,11 +380,11 @@ class Positioner(Node):
         # A goal whose nearest reachable tip is within the tolerance is accepted: success is
         # judged with that tolerance, and the measured lengths may put a point at the
         # envelope's edge (straight down) a fraction of a millimetre outside it.
-        first = self._plan(state, goal_xy)
-        if not first.success and first.residual > tol:
+        first_plan = self._plan(state, goal_xy)
+        if not first_plan.success and first_plan.residual > tol:
             return 'aborted', (f'unreachable: target {np.round(target, 4).tolist()} m is outside the '
                                f'statically reachable envelope for the measured base curvature '
-                               f'{state.curvature[0]:.3f} 1/m ({first.message})')
+                               f'{state.curvature[0]:.3f} 1/m ({first_plan.message})')
         for client, name in ((self._stage, 'stage/rotate'), (self._shape, 'arm/shape')):
             if not await self._server_ready(run, client, name):
                 return 'aborted', f'{name} server not available within {p.server_timeout:g} s'
@@ -472,76 +414,44 @@ class Positioner(Node):
             state = await self._next_state(run)
         # 3. Algorithm 5's loop.
         monitor = ApproachMonitor(tol, max_it, p.min_progress, p.stall_iterations)
-        tip_xy, tip3 = self._tip(state)
+        _, tip3 = tip_position(state.curvature, state.length, state.gamma)
         outcome, reason = monitor.update(float(np.linalg.norm(tip3 - target)))
         correction = np.zeros(2)
         while outcome is None:
             run.iterations += 1
-            aim = goal_xy + correction
-            plan = self._plan(state, aim)
-            if not plan.success and np.any(correction):
-                aim = goal_xy
-                correction[:] = 0.0
-                plan = self._plan(state, aim)
-            if not plan.success:
-                if plan.residual > p.max_correction:
-                    return 'aborted', (f'iteration {run.iterations}: unreachable with the measured '
-                                       f'base curvature {state.curvature[0]:.3f} 1/m ({plan.message})')
-                # The passive base has moved the envelope a little past the goal (gravity,
-                # contact): go to the nearest reachable tip; the base may come back, and the
-                # monitor ends the loop if nothing improves.
+            it = plan_iteration(goal_xy, correction, state.curvature, state.length,
+                                planar_bounds_from_spec(self.spec, state.length), p.max_correction)
+            plan, correction = it.plan, it.correction
+            if it.unreachable:
+                return 'aborted', f'iteration {run.iterations}: {it.unreachable}'
+            if it.nearest:
                 self.get_logger().warning(f'iteration {run.iterations}: goal just outside the envelope '
                                           f'for base curvature {state.curvature[0]:.3f} 1/m; '
                                           f'planning the nearest reachable tip ({plan.residual * 1e3:.1f} mm off)')
-            fb = MoveToPoint.Feedback(distance=float(monitor.distances[-1]), iteration=run.iterations,
-                                      curvature_plan=[float(k) for k in plan.kappa])
-            run.handle.publish_feedback(fb)
+            run.handle.publish_feedback(MoveToPoint.Feedback(
+                distance=float(monitor.distances[-1]), iteration=run.iterations,
+                curvature_plan=[float(k) for k in plan.kappa]))
             self.get_logger().info(f'iteration {run.iterations}: {monitor.distances[-1] * 1e3:.2f} mm '
                                    f'to go, plan {np.round(plan.kappa, 3).tolist()}')
-            fatal, settled, sent = await self._drive(run, plan.kappa, state, aim)
+            fatal, settled, sent = await self._drive(run, plan.kappa, state, it.aim)
             if fatal:
                 return 'aborted', fatal
-            with self._lock:
-                seq = self._state_seq
-            state = await self._next_state(run, seq)
-            tip_xy, tip3 = self._tip(state)
-            d = float(np.linalg.norm(tip3 - target))
-            outcome, reason = monitor.update(d)
+            state = await self._next_state(run, self._states.seq)
+            tip_xy, tip3 = tip_position(state.curvature, state.length, state.gamma)
+            outcome, reason = monitor.update(float(np.linalg.norm(tip3 - target)))
             if p.correct_target and settled:
                 # only a settled shape tells the steady-state miss; an unsettled one (timeout,
-                # contact) would feed the controller's transient into the target. The miss is
-                # the active segments' alone: the last plan's tip with the base as measured now,
-                # minus the measured tip (the base's own change is already in the next plan).
-                # This estimates the steady-state offset itself (aim = goal + offset), so it
-                # replaces the previous correction rather than adding to it
-                planned = np.concatenate([state.curvature[:1], sent[1:]])
-                want, _, _, _ = planar_tip_derivatives(planned, state.length, hessian=False)
-                correction = want - tip_xy
-                nrm = float(np.linalg.norm(correction))
-                if nrm > p.max_correction:
-                    correction *= p.max_correction / nrm
+                # contact) would feed the controller's transient into the target
+                correction = steady_state_correction(state.curvature, sent, state.length, tip_xy,
+                                                     p.max_correction)
         run.handle.publish_feedback(MoveToPoint.Feedback(distance=float(monitor.distances[-1]),
                                                          iteration=run.iterations, curvature_plan=[]))
         return ('succeeded' if outcome == 'reached' else 'aborted'), reason
 
-    async def _server_ready(self, run: '_Run', client: ActionClient, name: str) -> bool:
-        deadline = self._now() + self.params.server_timeout
-        while not client.server_is_ready():
-            if self._now() > deadline:
-                return False
-            tick = Future()
-            with self._lock:
-                self._deadlines.append((self._now() + 0.05, tick))
-            try:
-                await self._wait(run, tick, 1.0, f'{name} server')
-            except TimeoutError:
-                pass
-        return True
-
     async def _drive(self, run: '_Run', kappa: np.ndarray, planned_from, aim: np.ndarray
                      ) -> tuple[str | None, bool, np.ndarray]:
-        """Send one ``arm/shape`` goal and await it, re-planning mid-move when the measured
-        passive base changes (module docstring, step 3).
+        """Send one ``arm/shape`` goal and await it, re-planning mid-move when
+        :class:`softarm.positioning.ReplanGate` says so (module docstring, step 3).
 
         :param planned_from: the measured state ``kappa`` was planned from.
         :param aim: the planar point the plans aim at.
@@ -553,17 +463,15 @@ class Positioner(Node):
         gh = await self._send_shape(run, kappa)
         if gh is None:
             return 'arm/shape refused the goal', False, kappa
-        base = float(planned_from.curvature[0])
-        last_replan = self._now()
-        deadline = last_replan + p.move_timeout
-        recent: deque[tuple[float, float]] = deque()      # (node time, measured base) in the window
-        with self._lock:
-            seq = self._state_seq
+        gate = ReplanGate(p.replan_base_change, p.replan_min_interval, p.replan_quiet_window)
+        gate.planned(self._now(), float(planned_from.curvature[0]))
+        deadline = gate.last_plan + p.move_timeout    # re-plans keep it: in contact they never settle
+        seq = self._states.seq
         result = gh.get_result_async()
         while True:
-            state_fut = self._state_future(seq) if p.replan_base_change > 0 else Future()
+            state_fut = self._states.after(seq) if gate.enabled else Future()
             try:
-                await self._wait(run, self._first(result, state_fut), max(0.0, deadline - self._now()),
+                await self._wait(run, first(result, state_fut), max(0.0, deadline - self._now()),
                                  'the shape goal')
             except TimeoutError:
                 run.shape_goal.cancel_goal_async()
@@ -574,22 +482,12 @@ class Positioner(Node):
             if result.done():
                 break
             state = state_fut.result()
-            with self._lock:
-                seq = self._state_seq
-            now = self._now()
-            b = float(state.curvature[0])
-            recent.append((now, b))
-            while recent and recent[0][0] < now - p.replan_quiet_window:
-                recent.popleft()
-            if abs(b - base) <= p.replan_base_change or now - last_replan < p.replan_min_interval:
+            seq = self._states.seq
+            if not gate.due(self._now(), float(state.curvature[0])):
                 continue
-            if p.replan_quiet_window > 0 and (
-                    now - last_replan < p.replan_quiet_window
-                    or max(v for _, v in recent) - min(v for _, v in recent) > p.replan_base_change):
-                continue              # the base is swinging: its measurement is no plan's base
             # warm start from the running plan: the re-plan follows the base continuously
-            # (from the measured shape mid-move, the IK jumped between solution branches and
-            # the jumps rocked the heavy base)
+            # (from the measured shape mid-move, the IK jumps between solution branches and
+            # the jumps rock the heavy base)
             plan = self._plan(state, aim, kappa_init=kappa)
             if not plan.success and plan.residual > p.max_correction:
                 continue              # the loop decides at the end of the running goal
@@ -599,21 +497,19 @@ class Positioner(Node):
                 return 'arm/shape refused the goal', False, kappa
             kappa = plan.kappa
             run.replans += 1
-            self.get_logger().info(f'iteration {run.iterations}: base moved {base:.3f} -> '
+            self.get_logger().info(f'iteration {run.iterations}: base moved {gate.base:.3f} -> '
                                    f'{state.curvature[0]:.3f} 1/m, re-planned '
                                    f'{np.round(plan.kappa, 3).tolist()}')
             run.handle.publish_feedback(MoveToPoint.Feedback(
-                distance=float(np.linalg.norm(self._tip(state)[1] - run.target)),
+                distance=float(np.linalg.norm(tip_position(state.curvature, state.length, state.gamma)[1]
+                                              - run.target)),
                 iteration=run.iterations, curvature_plan=[float(k) for k in plan.kappa]))
-            base = float(state.curvature[0])
-            last_replan = self._now()      # the deadline stays: re-plans in contact never settle
+            gate.planned(self._now(), float(state.curvature[0]))
             result = gh.get_result_async()
         res = result.result()
         run.shape_goal = None
         msg = res.result.message
-        if res.status == GoalStatus.STATUS_ABORTED and (msg.startswith('invalid goal')
-                                                         or msg.startswith('no valid arm/state')
-                                                         or 'stopped (latched)' in msg):
+        if shape_failure_is_fatal(res.status == GoalStatus.STATUS_ABORTED, msg):
             return f'arm/shape: {msg}', False, kappa
         # succeeded, or not settled (e.g. contact): the loop judges by the tip
         return None, res.status == GoalStatus.STATUS_SUCCEEDED, kappa
@@ -632,24 +528,6 @@ class Positioner(Node):
             return None
         run.shape_goal = gh
         return gh
-
-    def _state_future(self, after_seq: int) -> Future:
-        """A future done with the first valid arm/state after number ``after_seq``."""
-        fut = Future()
-        with self._lock:
-            if self._state_seq > after_seq and self._state is not None:
-                fut.set_result(self._state)
-            else:
-                self._waiters.append((after_seq, fut))
-        return fut
-
-    @staticmethod
-    def _first(*futs: Future) -> Future:
-        """A future done when the first of ``futs`` is."""
-        any_ = Future()
-        for f in futs:
-            f.add_done_callback(lambda _f: any_.done() or any_.set_result(True))
-        return any_
 
     def destroy_node(self) -> None:
         with self._lock:
@@ -677,6 +555,10 @@ class _Run:
         self.iterations = 0
         self.replans = 0          #: mid-move re-plans (a new shape goal while one ran)
         self.target: np.ndarray | None = None
+
+    def interrupts(self) -> dict[str, Future]:
+        """What ends every wait of this goal early."""
+        return {'cancel': self.cancel, 'preempt': self.preempt, 'stopped': self.stopped}
 
 
 def make_node(**node_kwargs) -> Positioner:

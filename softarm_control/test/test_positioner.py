@@ -377,27 +377,6 @@ def test_contact_ends_with_the_distance_and_the_reason(graph_factory):
     assert r.iterations < 20
 
 
-def test_plans_are_the_minimal_strain_branch_whatever_the_warm_start(graph_factory):
-    """A warm start from an S-shaped configuration (met mid-move) lands the local IK on the
-    strained branch; the positioner's plan is still the minimal-strain one."""
-    from types import SimpleNamespace
-
-    from softarm.ik import inverse_kin, planar_bounds_from_spec
-
-    g = graph_factory()
-    lo, hi = planar_bounds_from_spec(SPEC)
-    goal = np.array([0.0376, -0.4920])
-    s_shape = np.array([-1.02, 3.684, -3.014, 3.907])
-    warm = inverse_kin(*goal, s_shape[0], L, kappa_bounds=(lo, hi), kappa_init=s_shape)
-    cold = inverse_kin(*goal, s_shape[0], L, kappa_bounds=(lo, hi))
-    assert warm.success and cold.success and warm.objective > 2 * cold.objective   # two branches
-    plan = g.positioner._plan(SimpleNamespace(curvature=s_shape, length=L), goal)
-    assert plan.success and plan.objective == pytest.approx(cold.objective)
-    straight = np.array([s_shape[0], 0.0, 0.0, 0.0])
-    plan = g.positioner._plan(SimpleNamespace(curvature=straight, length=L), goal, kappa_init=s_shape)
-    assert plan.objective == pytest.approx(cold.objective)
-
-
 REST = BASE - 0.4     # where the swinging double's base comes to rest, 1/m
 
 
