@@ -9,7 +9,11 @@ Brings the end effector to a point in 3-D:
    with the reason**, before anything moves (a rejection could not tell the client why).
    Reachable means: :func:`softarm.ik.inverse_kin` finds a configuration with the base at its
    latest measured curvature (the exact form of "inside the statically reachable envelope"),
-   or one whose tip is within the goal's tolerance of it.
+   or one whose tip is within the goal's tolerance of it — and the arm can hold it: every plan
+   is made inside :class:`softarm.positioning.ArmLimits` for the scene's ``gravity`` (the fills
+   the plan needs within the rupture guard, by the statics model) and, with
+   ``predict_base_sag``, for the base the arm will have under the planned shape (the statics'
+   equilibrium, offset by the measured base's miss of it), not the base measured before the move.
 2. γ = atan2(y, x) over the full circle (:func:`softarm.positioning.sagittal_target`; the printed
    arctan(y/x) loses the quadrant), taken as the equivalent angle (mod 2π) inside the stage's
    range ``[StageState.min_angle, max_angle]`` nearest the current stage angle
@@ -88,9 +92,10 @@ from softarm_ros.safety import StopsSeen
 
 from softarm.arm import ArmSpec
 from softarm.ik import planar_bounds_from_spec
-from softarm.positioning import (ApproachMonitor, GoalError, ReplanGate, StageLimitError, goal_point,
-                                 plan_iteration, plan_shape, sagittal_target, shape_failure_is_fatal,
-                                 stage_angle_within, steady_state_correction, tip_position)
+from softarm.positioning import (ApproachMonitor, ArmLimits, GoalError, LimitedPlan, ReplanGate,
+                                 StageLimitError, goal_point, plan_iteration, plan_within_limits,
+                                 sagittal_target, shape_failure_is_fatal, stage_angle_within,
+                                 steady_state_correction, tip_position)
 from softarm_control.conversions import arm_state_to_numpy
 
 __all__ = ['Positioner', 'PositionerParams', 'make_node', 'main']
@@ -138,6 +143,14 @@ class PositionerParams:
     stage_tolerance: float = param(0.01, 'arm/state gamma must be this close to the turned stage, rad',
                                    range=(1e-5, 1.0))
     server_timeout: float = param(2.0, 'wait for the arm/shape and stage/rotate servers, s', range=(0.0, 60.0))
+    gravity: float = param(9.80665, 'gravity along +z of arm_base the plans hold the arm against, m/s^2 '
+                                    '(0 = a gravity-free scene): the base sag predicted and the fills the '
+                                    'rupture guard allows, from softarm.statics', range=(0.0, 100.0))
+    predict_base_sag: bool = param(True, "plan for the passive base's sag under the planned shape (statics "
+                                         'equilibrium, offset by the measured miss of the model)')
+    max_fill_ratio: float = param(0.98, 'largest channel fill a plan may need, fraction of the rupture '
+                                        "guard's fill (by the statics model); 0 = plan in ArmSpec's "
+                                        'curvature limits alone, from the measured base', range=(0.0, 1.0))
 
 
 class _Aborted(Exception):
@@ -165,6 +178,7 @@ class Positioner(Node):
         super().__init__(**node_kwargs)
         self.params = p = declare(self, PositionerParams)
         self.spec = ArmSpec.from_yaml(p.arm_file) if p.arm_file else ArmSpec.default()
+        self.limits = ArmLimits(self.spec, p.gravity, p.max_fill_ratio) if p.max_fill_ratio > 0 else None
         self._lock = threading.RLock()
         self._states: Latest = Latest()        # valid MeasuredStates, counted
         self._active = None                    # the running goal's _Run
@@ -265,10 +279,12 @@ class Positioner(Node):
 
     # ------------------------------------------------------------------ the algorithm
 
-    def _plan(self, state, goal_xy: np.ndarray, kappa_init=None):
-        """:func:`softarm.positioning.plan_shape` from a measured state, in the spec's limits."""
-        return plan_shape(goal_xy, state.curvature, state.length,
-                          planar_bounds_from_spec(self.spec, state.length), kappa_init)
+    def _plan(self, state, goal_xy: np.ndarray, kappa_init=None) -> LimitedPlan:
+        """:func:`softarm.positioning.plan_within_limits` from a measured state: the spec's
+        curvature limits and what the actuation holds under ``gravity``."""
+        return plan_within_limits(goal_xy, state.curvature, state.length,
+                                  planar_bounds_from_spec(self.spec, state.length), self.limits, kappa_init,
+                                  self.params.predict_base_sag)
 
     async def _execute(self, handle) -> MoveToPoint.Result:
         run = _Run(handle)
@@ -381,10 +397,10 @@ class Positioner(Node):
         # judged with that tolerance, and the measured lengths may put a point at the
         # envelope's edge (straight down) a fraction of a millimetre outside it.
         first_plan = self._plan(state, goal_xy)
-        if not first_plan.success and first_plan.residual > tol:
+        if not first_plan.ok and (first_plan.plan.success or first_plan.plan.residual > tol):
             return 'aborted', (f'unreachable: target {np.round(target, 4).tolist()} m is outside the '
                                f'statically reachable envelope for the measured base curvature '
-                               f'{state.curvature[0]:.3f} 1/m ({first_plan.message})')
+                               f'{state.curvature[0]:.3f} 1/m ({first_plan.reason or first_plan.plan.message})')
         for client, name in ((self._stage, 'stage/rotate'), (self._shape, 'arm/shape')):
             if not await self._server_ready(run, client, name):
                 return 'aborted', f'{name} server not available within {p.server_timeout:g} s'
@@ -420,7 +436,8 @@ class Positioner(Node):
         while outcome is None:
             run.iterations += 1
             it = plan_iteration(goal_xy, correction, state.curvature, state.length,
-                                planar_bounds_from_spec(self.spec, state.length), p.max_correction)
+                                planar_bounds_from_spec(self.spec, state.length), p.max_correction,
+                                self.limits, p.predict_base_sag)
             plan, correction = it.plan, it.correction
             if it.unreachable:
                 return 'aborted', f'iteration {run.iterations}: {it.unreachable}'
@@ -433,7 +450,7 @@ class Positioner(Node):
                 curvature_plan=[float(k) for k in plan.kappa]))
             self.get_logger().info(f'iteration {run.iterations}: {monitor.distances[-1] * 1e3:.2f} mm '
                                    f'to go, plan {np.round(plan.kappa, 3).tolist()}')
-            fatal, settled, sent = await self._drive(run, plan.kappa, state, it.aim)
+            fatal, settled, sent = await self._drive(run, plan.kappa, it.base, it.aim)
             if fatal:
                 return 'aborted', fatal
             state = await self._next_state(run, self._states.seq)
@@ -448,12 +465,12 @@ class Positioner(Node):
                                                          iteration=run.iterations, curvature_plan=[]))
         return ('succeeded' if outcome == 'reached' else 'aborted'), reason
 
-    async def _drive(self, run: '_Run', kappa: np.ndarray, planned_from, aim: np.ndarray
+    async def _drive(self, run: '_Run', kappa: np.ndarray, base: float, aim: np.ndarray
                      ) -> tuple[str | None, bool, np.ndarray]:
         """Send one ``arm/shape`` goal and await it, re-planning mid-move when
         :class:`softarm.positioning.ReplanGate` says so (module docstring, step 3).
 
-        :param planned_from: the measured state ``kappa`` was planned from.
+        :param base: the passive-base curvature ``kappa`` was planned for, 1/m.
         :param aim: the planar point the plans aim at.
         :return: ``(fatal, settled, kappa)``: the reason of a failure that ends the goal (else
             None), whether the last shape goal succeeded (settled within its tolerance), and the
@@ -464,7 +481,7 @@ class Positioner(Node):
         if gh is None:
             return 'arm/shape refused the goal', False, kappa
         gate = ReplanGate(p.replan_base_change, p.replan_min_interval, p.replan_quiet_window)
-        gate.planned(self._now(), float(planned_from.curvature[0]))
+        gate.planned(self._now(), float(base))
         deadline = gate.last_plan + p.move_timeout    # re-plans keep it: in contact they never settle
         seq = self._states.seq
         result = gh.get_result_async()
@@ -488,8 +505,9 @@ class Positioner(Node):
             # warm start from the running plan: the re-plan follows the base continuously
             # (from the measured shape mid-move, the IK jumps between solution branches and
             # the jumps rock the heavy base)
-            plan = self._plan(state, aim, kappa_init=kappa)
-            if not plan.success and plan.residual > p.max_correction:
+            lp = self._plan(state, aim, kappa_init=kappa)
+            plan = lp.plan
+            if not lp.ok and (plan.success or plan.residual > p.max_correction):
                 continue              # the loop decides at the end of the running goal
             # the new goal preempts the running one in the controller, from its current reference
             gh = await self._send_shape(run, plan.kappa)
@@ -504,7 +522,7 @@ class Positioner(Node):
                 distance=float(np.linalg.norm(tip_position(state.curvature, state.length, state.gamma)[1]
                                               - run.target)),
                 iteration=run.iterations, curvature_plan=[float(k) for k in plan.kappa]))
-            gate.planned(self._now(), float(state.curvature[0]))
+            gate.planned(self._now(), lp.base)
             result = gh.get_result_async()
         res = result.result()
         run.shape_goal = None

@@ -178,7 +178,10 @@ class _Graph:
     def __init__(self, context, mode='track', overrides=(), stage_speed=4.0):
         self.node = rclpy.create_node('positioner_test_peer', context=context)
         self.arm = _ArmDouble(self.node, mode, stage_speed=stage_speed)
-        self.positioner = make_node(context=context, parameter_overrides=list(overrides))
+        # the double has no actuation limits and its base moves only as told: the plans are
+        # made in ArmSpec's curvature limits from the measured base
+        self.positioner = make_node(context=context, parameter_overrides=[
+            Parameter('max_fill_ratio', value=0.0)] + list(overrides))
         self.client = ActionClient(self.node, MoveToPoint, 'arm/move_to_point')
         self.feedback: list = []
         self.executor = MultiThreadedExecutor(num_threads=4, context=context)

@@ -14,12 +14,16 @@
 * :func:`plan_shape` — the IK plan with the base at its measured curvature, the better of two
   starts (the minimal-strain branch whatever the warm start).
 * :func:`plan_iteration` — one iteration's plan: aimed at the corrected goal, else the goal,
-  else the nearest reachable tip, or the reason the goal is unreachable.
+  else the nearest reachable tip, or the reason the goal is unreachable (the arm's limits in).
 * :class:`ReplanGate` — the re-plan-mid-move rules: a base that moved by more than a threshold,
   no sooner than a minimum interval, and only once the base is at rest over a quiet window.
 * :func:`steady_state_correction` — the target correction after a settled shape goal (the
   active segments' measured miss).
 * :func:`shape_failure_is_fatal` — which ``arm/shape`` aborts end the goal.
+* :class:`ArmLimits` — what the actuation delivers, from the statics model of the scene's
+  gravity: the passive base's sag under a planned shape and the channel fills the shape needs
+  against the rupture guard; :func:`plan_within_limits` plans with both (the planner's limits are
+  the arm's, not only ``ArmSpec``'s curvature box).
 
 Planar coordinates, units and frames are those of :mod:`softarm.ik` (m, 1/m, rad; segment 0 is
 the passive base).
@@ -36,7 +40,7 @@ from numpy.typing import ArrayLike
 from softarm.ik import IKResult, inverse_kin, planar_tip_derivatives
 from softarm.kinematics import planar_to_base
 
-__all__ = ['StageLimitError', 'stage_range', 'stage_angle_within', 'sagittal_target',
+__all__ = ['ArmLimits', 'plan_within_limits', 'LimitedPlan', 'StageLimitError', 'stage_range', 'stage_angle_within', 'sagittal_target',
            'ApproachMonitor', 'GoalError', 'goal_point', 'tip_position', 'plan_shape',
            'IterationPlan', 'plan_iteration', 'ReplanGate', 'steady_state_correction',
            'shape_failure_is_fatal']
@@ -238,6 +242,7 @@ class IterationPlan:
     :ivar correction: (2,) the target correction in use (zeroed when dropped), m.
     :ivar unreachable: the reason the goal ends, or None. :ivar nearest: True when the plan is
         the nearest reachable tip of a goal just outside the envelope.
+    :ivar base: the base curvature the plan assumes, 1/m.
     """
 
     plan: IKResult
@@ -245,34 +250,39 @@ class IterationPlan:
     correction: np.ndarray
     unreachable: str | None = None
     nearest: bool = False
+    base: float = math.nan
 
 
 def plan_iteration(goal_xy: ArrayLike, correction: ArrayLike, kappa_meas: ArrayLike, lengths: ArrayLike,
-                   kappa_bounds, max_correction: float) -> IterationPlan:
-    """Plan one iteration of Algorithm 5's loop.
+                   kappa_bounds, max_correction: float, limits: 'ArmLimits | None' = None,
+                   predict_sag: bool = True) -> IterationPlan:
+    """Plan one iteration of Algorithm 5's loop (:func:`plan_within_limits`).
 
     Aims at ``goal + correction``; when that is out of reach, drops the correction and aims at
     the goal. A goal missed by at most ``max_correction`` (the passive base has moved the
     envelope a little past it: gravity, contact) is planned as the nearest reachable tip (the
     base may come back, and the approach monitor ends the loop if nothing improves); a larger
-    miss is the goal's end, with the reason.
+    miss, or a shape the channels cannot hold (``limits``), is the goal's end, with the reason.
 
     :param goal_xy: (2,) m. :param correction: (2,) m. :param kappa_meas: (N,) 1/m.
     :param lengths: (N,) m. :param kappa_bounds: ``(lo, hi)``. :param max_correction: m.
+    :param limits: the actuation's limits, or None (the curvature box alone).
+    :param predict_sag: plan for the base's predicted sag (:func:`plan_within_limits`).
     """
     goal_xy = np.asarray(goal_xy, dtype=float)
     correction = np.array(correction, dtype=float)
     aim = goal_xy + correction
-    plan = plan_shape(aim, kappa_meas, lengths, kappa_bounds)
-    if not plan.success and np.any(correction):
+    lp = plan_within_limits(aim, kappa_meas, lengths, kappa_bounds, limits, predict_sag=predict_sag)
+    if not lp.ok and np.any(correction):
         aim = goal_xy
         correction[:] = 0.0
-        plan = plan_shape(aim, kappa_meas, lengths, kappa_bounds)
-    out = IterationPlan(plan, aim, correction)
-    if not plan.success:
-        if plan.residual > max_correction:
+        lp = plan_within_limits(aim, kappa_meas, lengths, kappa_bounds, limits, predict_sag=predict_sag)
+    plan = lp.plan
+    out = IterationPlan(plan, aim, correction, base=lp.base)
+    if not lp.ok:
+        if plan.success or plan.residual > max_correction:
             out.unreachable = (f'unreachable with the measured base curvature '
-                               f'{float(np.asarray(kappa_meas)[0]):.3f} 1/m ({plan.message})')
+                               f'{float(np.asarray(kappa_meas)[0]):.3f} 1/m ({lp.reason or plan.message})')
         else:
             out.nearest = True
     return out
@@ -352,3 +362,143 @@ def shape_failure_is_fatal(aborted: bool, message: str) -> bool:
     contact) leaves the loop to judge by the tip."""
     return aborted and (message.startswith('invalid goal') or message.startswith('no valid arm/state')
                         or 'stopped (latched)' in message)
+
+
+class ArmLimits:
+    """What the arm's actuation delivers in a scene with gravity ``gravity`` (m/s², 0 = none),
+    from the one statics model (:mod:`softarm.statics`) and the one rupture guard
+    (:data:`softarm.actuation.RUPTURE_MARGIN` of ``ArmSpec.channel_max_volume``).
+
+    A curvature inside ``ArmSpec``'s limits is not always one the channels can hold: under
+    gravity a segment that carries the segments below it needs far more fill to bend (the
+    hanging arm's segment 2 holds about half of its limit at the guard), and the tip segment's
+    limit needs more than the guard's fill even without gravity. The planner asks this object.
+
+    Curvatures are planar (over ``lengths``, the planar model's arc lengths, m): the bend angle
+    θ = κ·length is what the statics take.
+
+    :param spec: the arm. :param gravity: m/s².
+    :param max_fill_ratio: the largest agonist fill a plan may need, as a fraction of the
+        guard's fill (headroom for the closed loop to settle), by the model.
+    """
+
+    def __init__(self, spec, gravity: float, max_fill_ratio: float = 0.98) -> None:
+        from softarm import actuation
+        from softarm.statics import ArmStatics
+
+        self.spec = spec
+        self.gravity = float(gravity)
+        self.max_fill_ratio = float(max_fill_ratio)
+        self.statics = ArmStatics(spec, gravity=self.gravity)
+        #: (N,) the fill the rupture guard lets a channel hold, m³
+        self.guard_fill = (1.0 - actuation.RUPTURE_MARGIN) * np.asarray(spec.channel_max_volume, dtype=float)
+        self._free = np.zeros(2 * spec.n_segments, bool)
+        self._free[:2] = True                         # the passive base's bend vector
+
+    def _q(self, kappa, lengths) -> np.ndarray:
+        q = np.zeros(2 * self.spec.n_segments)
+        q[0::2] = np.asarray(kappa, dtype=float) * np.asarray(lengths, dtype=float)
+        return q
+
+    def sagged_base(self, kappa, lengths) -> float:
+        """The passive base's planar curvature at equilibrium with the active segments held at
+        ``kappa[1:]`` (1/m): gravity of the arm below bends it (straight without gravity).
+
+        :raises softarm.statics.StaticsError: when the equilibrium is not found.
+        """
+        q = self._q(kappa, lengths)
+        q[:2] = 0.0
+        qe = self.statics.equilibrium(np.zeros_like(q), q0=q, free=self._free)
+        return float(qe[0] / float(np.asarray(lengths)[0]))
+
+    def fill_ratios(self, kappa, lengths) -> np.ndarray:
+        """(N,) the agonist fill each segment needs to hold ``kappa`` (1/m, the base as given)
+        under gravity, as a fraction of the guard's fill (the base's entry: 0, it is passive)."""
+        from softarm.statics import volumes_for_shape
+
+        theta = self._q(kappa, lengths)[0::2]
+        v = volumes_for_shape(theta / np.asarray(self.spec.lengths, dtype=float), self.spec, statics=self.statics)
+        r = v.max(axis=1) / self.guard_fill
+        r[0] = 0.0
+        return r
+
+
+@dataclass
+class LimitedPlan:
+    """A plan of :func:`plan_within_limits`.
+
+    :ivar plan: the IK result (its ``kappa[0]`` is the base planned for).
+    :ivar base: the base curvature the plan assumes, 1/m.
+    :ivar fill_ratios: (N,) the fills the plan needs, fraction of the guard's fill.
+    :ivar reason: why no plan inside the arm's limits exists (then ``plan.success`` may still be
+        True for the curvature box alone), or None.
+    """
+
+    plan: IKResult
+    base: float
+    fill_ratios: np.ndarray
+    reason: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.plan.success and self.reason is None
+
+
+def plan_within_limits(goal_xy: ArrayLike, kappa_meas: ArrayLike, lengths: ArrayLike, kappa_bounds,
+                       limits: ArmLimits | None, kappa_init: ArrayLike | None = None,
+                       predict_sag: bool = True, rounds: int = 8) -> LimitedPlan:
+    """:func:`plan_shape` inside what the actuation delivers (``limits``; None: the curvature
+    box alone, the measured base).
+
+    With ``predict_sag`` the base is the one the arm will have under the plan: the statics'
+    equilibrium for the planned active shape, offset by the measured base's difference from the
+    equilibrium of the measured shape (what the model misses). The plan and its base are iterated
+    to a fixed point. A segment whose planned curvature needs more than ``max_fill_ratio`` of its
+    guard's fill has its bound on that side pulled in to a curvature it can hold, and the plan is
+    made again; a goal that needs more is refused with the reason.
+
+    :param goal_xy: (2,) m. :param kappa_meas: (N,) measured, 1/m. :param lengths: (N,) m.
+    :param kappa_bounds: ``(lo, hi)`` (N,), 1/m (``ArmSpec``'s, planar).
+    """
+    kappa_meas = np.asarray(kappa_meas, dtype=float)
+    if limits is None:
+        plan = plan_shape(goal_xy, kappa_meas, lengths, kappa_bounds, kappa_init)
+        return LimitedPlan(plan, float(kappa_meas[0]), np.zeros_like(kappa_meas))
+    lo, hi = (np.array(b, dtype=float) for b in kappa_bounds)
+    bias = 0.0
+    base = float(kappa_meas[0])
+    if predict_sag:
+        bias = base - limits.sagged_base(kappa_meas, lengths)
+    km = kappa_meas.copy()
+    pulled: dict[int, float] = {}
+    plan = None
+    for _ in range(rounds):
+        km[0] = base
+        plan = plan_shape(goal_xy, km, lengths, (lo, hi), kappa_init)
+        if not plan.success:
+            break
+        ratios = limits.fill_ratios(plan.kappa, lengths)
+        over = np.flatnonzero(ratios > limits.max_fill_ratio)
+        new_base = limits.sagged_base(plan.kappa, lengths) + bias if predict_sag else base
+        if over.size == 0 and abs(new_base - base) < 0.02:
+            return LimitedPlan(plan, base, ratios)
+        for i in over:
+            # fill grows slower than the curvature near the guard: shrink by more than the ratio
+            k_ok = float(plan.kappa[i]) * (limits.max_fill_ratio / ratios[i]) ** 1.5
+            pulled[int(i)] = k_ok
+            if plan.kappa[i] > 0:
+                hi[i] = max(min(hi[i], k_ok), lo[i])
+            else:
+                lo[i] = min(max(lo[i], k_ok), hi[i])
+        base = new_base
+    ratios = np.zeros_like(kappa_meas) if plan is None or not plan.success else limits.fill_ratios(plan.kappa, lengths)
+    if plan is not None and plan.success and np.all(ratios <= limits.max_fill_ratio):
+        return LimitedPlan(plan, base, ratios)      # the base still moving a little: the loop re-plans
+    held = ', '.join(f'segment {i + 1} to {k:+.2f} 1/m' for i, k in sorted(pulled.items()))
+    why = ((f'needs more fill than the rupture guard holds under {limits.gravity:g} m/s^2 gravity '
+            f'(segments limited: {held}), ' if held else '') + f'with the base sagged to {base:.2f} 1/m')
+    if plan is not None and not plan.success:
+        why += f': {plan.message}'
+    elif over_fills := [f'segment {i + 1} {r:.2f}' for i, r in enumerate(ratios) if r > limits.max_fill_ratio]:
+        why += f' (fill of the guard: {", ".join(over_fills)})'
+    return LimitedPlan(plan, base, ratios, why)

@@ -242,3 +242,68 @@ def test_which_shape_failures_end_the_goal():
     assert shape_failure_is_fatal(True, 'cylinders stopped (latched): goal aborted')
     assert not shape_failure_is_fatal(True, 'not within tolerance for 1 s by 15 s after t_f')
     assert not shape_failure_is_fatal(False, 'invalid goal')
+
+
+# --------------------------------------------------------------------------- the arm's limits
+
+from softarm.positioning import ArmLimits, plan_within_limits                   # noqa: E402
+
+G = 9.80665
+
+
+def test_the_tip_limit_needs_more_fill_than_the_guard_holds_even_without_gravity():
+    """``ArmSpec``'s tip limit is beyond the rupture guard's fill: a plan there cannot settle
+    (the sweep of bench/bench_limits.py: the tip stops at 21.1 of 22.7 1/m), so the planner
+    pulls the tip's bound in, and refuses a point that needs more."""
+    limits = ArmLimits(SPEC, 0.0)
+    k = np.array([0.0, 0.0, 0.0, BOUNDS[1][3]])
+    assert limits.fill_ratios(k, L)[3] > 1.0
+    assert limits.fill_ratios(0.8 * k, L)[3] < limits.max_fill_ratio
+    # segments 2 and 3 held by their bounds: the point needs the tip near its limit
+    lo, hi = (b.copy() for b in BOUNDS)
+    lo[1:3], hi[1:3] = (-0.5, -8.5), (0.5, -7.5)
+    goal, _ = tip_position([0.0, 0.3, -8.2, 0.97 * BOUNDS[1][3]], L, 0.0)
+    box = plan_shape(goal, np.zeros(4), L, (lo, hi))
+    assert box.success and limits.fill_ratios(box.kappa, L)[3] > limits.max_fill_ratio   # the defect
+    lp = plan_within_limits(goal, np.zeros(4), L, (lo, hi), limits)
+    assert not lp.ok and 'segment 4 to' in lp.reason                   # refused, with the reason
+    goal, _ = tip_position([0.0, 0.3, -8.2, 0.7 * BOUNDS[1][3]], L, 0.0)
+    lp = plan_within_limits(goal, np.zeros(4), L, (lo, hi), limits)
+    assert lp.ok and np.all(lp.fill_ratios <= limits.max_fill_ratio)
+    tip, _ = tip_position(lp.plan.kappa, L, 0.0)
+    assert np.linalg.norm(tip - goal) < 1e-5
+
+
+def test_without_gravity_the_base_stays_as_measured():
+    lp = plan_within_limits(tip_position([0.3, 4.0, -3.0, 8.0], L, 0.0)[0], np.array([0.3, 0, 0, 0]), L,
+                            BOUNDS, ArmLimits(SPEC, 0.0))
+    assert lp.ok and lp.base == pytest.approx(0.3) and lp.plan.kappa[0] == pytest.approx(0.3)
+
+
+def test_under_gravity_the_plan_is_for_the_sagged_base():
+    """The base the plan assumes is the statics' equilibrium under the planned shape."""
+    limits = ArmLimits(SPEC, G)
+    goal, _ = tip_position([-0.4, -0.5, 6.0, 3.5], L, 0.0)
+    lp = plan_within_limits(goal, np.zeros(4), L, BOUNDS, limits)
+    assert lp.ok, lp.reason
+    assert lp.base == pytest.approx(limits.sagged_base(lp.plan.kappa, L), abs=0.02)
+    assert lp.plan.kappa[0] == lp.base and abs(lp.base) > 0.1          # it sags
+    tip, _ = tip_position(lp.plan.kappa, L, 0.0)
+    assert np.linalg.norm(tip - goal) < 1e-5
+    # the measured base's miss of the model is kept: measured 0.2 above its equilibrium
+    straight = limits.sagged_base(np.zeros(4), L)
+    lp2 = plan_within_limits(goal, np.array([straight + 0.2, 0, 0, 0]), L, BOUNDS, limits)
+    assert lp2.base == pytest.approx(limits.sagged_base(lp2.plan.kappa, L) + 0.2, abs=0.02)
+
+
+def test_under_gravity_a_loaded_segment_cannot_hold_its_limit_and_the_goal_is_refused_with_why():
+    """Segment 2 carries the arm below: at the guard it holds about half of its limit in the
+    hanging scene (bench/bench_limits.py), so a point that needs more is refused."""
+    limits = ArmLimits(SPEC, G)
+    k = np.array([0.0, 0.8 * BOUNDS[1][1], 0.0, 0.0])
+    k[0] = limits.sagged_base(k, L)
+    assert limits.fill_ratios(k, L)[1] > 1.0
+    goal, _ = tip_position(k, L, 0.0)
+    lp = plan_within_limits(goal, np.zeros(4), L, BOUNDS, limits)
+    assert not lp.ok and 'base sagged to' in lp.reason
+    assert plan_shape(goal, np.zeros(4), L, BOUNDS).success        # in ArmSpec's box all the same
