@@ -40,7 +40,8 @@ def _params(tmp_path: Path) -> Path:
         # lockstep: the kinematic scene runs as fast as it can, and a free-running simulator
         # outruns the estimator and the loop (the controller then refuses goals as stale)
         'sim_hardware': {'ros__parameters': {'scene': str(_scene(tmp_path)), 'lockstep': True}},
-        'positioner': {'ros__parameters': {'tolerance': 0.002}},
+        # the kinematic scene has no gravity: plans hold no weight and the base does not sag
+        'positioner': {'ros__parameters': {'tolerance': 0.002, 'gravity': 0.0}},
     }
     path = tmp_path / 'params.yaml'
     path.write_text(yaml.safe_dump(params))
