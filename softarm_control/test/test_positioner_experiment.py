@@ -188,3 +188,30 @@ def test_the_positioning_spec_is_seeded_and_round_trips_through_the_bag_events()
         assert np.linalg.norm(np.asarray(t.ball_center) - p) == pytest.approx(0.027)
     assert ExperimentSpec.from_dict(json.loads(json.dumps(a.to_dict()))) == a
     assert make_spec('positioning').trials == 10          # the paper's
+
+
+def test_time_to_contact_is_the_first_measured_touch_of_the_ball():
+    """The tip approaches a ball along a straight-arm swing; the time is from the goal to the
+    first sample whose effector surface is within the tolerance of the ball's."""
+    from softarm.kinematics import planar_endpoints_batch, planar_to_base
+    from softarm_control.experiments.metrics import Series, Trial, time_to_contact
+
+    t = np.linspace(10.0, 20.0, 101)
+    kappa = np.zeros((t.size, 4))
+    kappa[:, 3] = np.linspace(0.0, 10.0, t.size)            # the tip segment bends toward +x
+    gamma = np.full(t.size, 0.3)
+    tips = planar_endpoints_batch(kappa, L)[:, -1]
+    touch = 60                                              # the ball placed on the tip of sample 60
+    radius, eff = 0.02, 0.01
+    tip = planar_to_base(tips[touch], 0.3)
+    centre = tip + (radius + eff) * np.array([math.cos(0.3), math.sin(0.3), 0.0])
+    tgt = PositioningTarget(tuple(tip), tuple(centre), tuple(tip - centre), 0.3)
+    tr = Trial(index=0, label='', goal=np.zeros(4), active=np.zeros(4, bool), t0=9.0, t1=20.0, success=True,
+               reason='', measured=Series(t, kappa, np.zeros(t.size, int), L, gamma), target=tgt)
+    got = time_to_contact(tr, radius, eff, 0.0)
+    first = np.flatnonzero(np.linalg.norm(np.array([planar_to_base(p, 0.3) for p in tips]) - centre, axis=1)
+                           - radius - eff <= 0.0)[0]
+    assert first <= touch and got == pytest.approx(t[first] - 9.0)
+    far = PositioningTarget(tuple(tip), (1.0, 1.0, 1.0), (0.0, 0.0, 0.0), 0.3)
+    tr.target = far
+    assert math.isnan(time_to_contact(tr, radius, eff, 0.0))

@@ -453,6 +453,24 @@ def _common(run: Run, name: str | None, trials_out: list[dict[str, Any]],
     return out
 
 
+def time_to_contact(trial: Trial, radius: float, effector_radius: float, contact_tolerance: float) -> float:
+    """Graph time from the goal to the first ``arm/state`` whose end effector (Algorithm 4 on
+    the measured curvature, in the measured plane) touches the ball (surface within
+    ``contact_tolerance``), s; NaN when it never does or nothing was recorded."""
+    from softarm.arm import ArmSpec
+    from softarm.kinematics import planar_endpoints_batch, planar_to_base
+
+    m, tgt = trial.measured, trial.target
+    if m is None or tgt is None or m.t.size == 0 or m.gamma is None:
+        return math.nan
+    lengths = m.lengths if m.lengths is not None else np.asarray(ArmSpec.default().total_lengths)
+    tips = planar_endpoints_batch(m.kappa, lengths)[:, -1]
+    pts = np.array([planar_to_base(tp, g) for tp, g in zip(tips, m.gamma)])
+    surface = np.linalg.norm(pts - np.asarray(tgt.ball_center), axis=1) - radius - effector_radius
+    hit = np.flatnonzero(surface <= contact_tolerance)
+    return float(m.t[hit[0]] - trial.t0) if hit.size else math.nan
+
+
 def _summarize_positioning(run: Run, wall_time_s: float | None) -> dict[str, Any]:
     """``summary.json`` of the positioning experiment: per trial the distances, the verdict and
     the time to reach; medians over the trials; final curvature minus last plan."""
@@ -468,6 +486,9 @@ def _summarize_positioning(run: Run, wall_time_s: float | None) -> dict[str, Any
             'iterations': int(r.get('iterations', 0)),
             # the time of the action: from the goal sent to its result (the trial's events)
             'sim_time_s': tr.t1 - tr.t0 if 'goal_id' in r else math.nan,
+            'time_to_contact_s': time_to_contact(tr, run.spec.meta['ball_radius'], run.spec.meta['effector_radius'],
+                                                 run.spec.meta['contact_tolerance'])
+            if run.spec is not None and 'ball_radius' in run.spec.meta else math.nan,
             'wall_time_s': tr.wall[1] - tr.wall[0] if 'goal_id' in r else math.nan,
             'curvature_final': list(r.get('curvature', [])), 'plans': [p.tolist() for p in tr.plans],
             't_start': tr.t0, 't_end': tr.t1, 'samples': int(tr.measured.t.size if tr.measured else 0)})
@@ -476,6 +497,8 @@ def _summarize_positioning(run: Run, wall_time_s: float | None) -> dict[str, Any
     d = np.array([t['distance'] for t in trials_out], dtype=float)
     fin = d[np.isfinite(d)]
     times = np.array([t['sim_time_s'] for t in trials_out if t['success']], dtype=float)
+    contact = np.array([t['time_to_contact_s'] for t in trials_out], dtype=float)
+    contact = contact[np.isfinite(contact)]
     err = [np.asarray(t['curvature_final']) - np.asarray(t['plans'][-1])
            for t in trials_out if t['plans'] and t['curvature_final']]
     out.update({
@@ -486,6 +509,10 @@ def _summarize_positioning(run: Run, wall_time_s: float | None) -> dict[str, Any
         'distance_median': float(np.median(fin)) if fin.size else math.nan,
         'distance_max': float(np.max(fin)) if fin.size else math.nan,
         'time_to_reach_median_s': float(np.median(times)) if times.size else math.nan,
+        'time_to_reach_p95_s': float(np.percentile(times, 95)) if times.size else math.nan,
+        # from the goal to the first measured touch of the ball, graph time, s
+        'time_to_contact_median_s': float(np.median(contact)) if contact.size else math.nan,
+        'time_to_contact_p95_s': float(np.percentile(contact, 95)) if contact.size else math.nan,
         # the shape controller's final error against the last plan, per segment, 1/m
         'steady_state_error_mean': np.mean(err, axis=0).tolist() if err else [],
         'steady_state_error_std': np.std(err, axis=0).tolist() if err else [],
