@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import table, write_result  # noqa: E402
+from common import fast_stage_scene, table, write_result  # noqa: E402
 
 from softarm.arc import casadi_backend, planar_arc  # noqa: E402
 from softarm.arm import ArmSpec  # noqa: E402
@@ -185,8 +185,6 @@ def run_positioning(n: int, seed: int, scene_name: str = 'kinematic', variants: 
     import tempfile
 
     import rclpy
-    import yaml
-    from ament_index_python.packages import get_package_share_directory
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
@@ -216,12 +214,7 @@ def run_positioning(n: int, seed: int, scene_name: str = 'kinematic', variants: 
     net = ros_network('sim')
     rows, raw = [], {}
     with tempfile.TemporaryDirectory(prefix='bench-positioning-') as tmp:
-        src = Path(get_package_share_directory('softarm_sim')) / 'scenes' / f'{scene_name}.yaml'
-        scene = yaml.safe_load(src.read_text())
-        scene['name'] = f'{scene_name}_fast_stage'
-        scene['stage'] = {'max_speed': 4.0, 'max_acceleration': 8.0, 'initial_angle': 0.0}
-        scene_path = Path(tmp) / 'scene.yaml'
-        scene_path.write_text(yaml.safe_dump(scene))
+        scene_path, scene = fast_stage_scene(scene_name, Path(tmp))
         for variant, pos_params in cases[:variants]:
             ctx = Context()
             rclpy.init(context=ctx, domain_id=net.domain_id)

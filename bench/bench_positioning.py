@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import write_result  # noqa: E402
+from common import fast_stage_scene, write_result  # noqa: E402
 
 
 def targets(n: int, seed: int, fraction: float) -> list[tuple[np.ndarray, float, list]]:
@@ -60,8 +60,6 @@ def targets(n: int, seed: int, fraction: float) -> list[tuple[np.ndarray, float,
 def run(scene_name: str, n: int, seed: int, fraction: float, budget: float, pos_params: dict,
         log_dir: str | None = None) -> dict:
     import rclpy
-    import yaml
-    from ament_index_python.packages import get_package_share_directory
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
@@ -73,12 +71,7 @@ def run(scene_name: str, n: int, seed: int, fraction: float, budget: float, pos_
     rows = []
     with tempfile.TemporaryDirectory(prefix='bench-positioning-') as tmp:
         logs = Path(log_dir) if log_dir else Path(tmp) / 'logs'
-        src = Path(get_package_share_directory('softarm_sim')) / 'scenes' / f'{scene_name}.yaml'
-        scene = yaml.safe_load(src.read_text())
-        scene['name'] = f'{scene_name}_fast_stage'
-        scene['stage'] = {'max_speed': 4.0, 'max_acceleration': 8.0, 'initial_angle': 0.0}
-        scene_path = Path(tmp) / 'scene.yaml'
-        scene_path.write_text(yaml.safe_dump(scene))
+        scene_path, scene = fast_stage_scene(scene_name, Path(tmp))
         gravity = float((scene.get('mechanics') or {}).get('gravity', 0.0)) \
             if (scene.get('mechanics') or {}).get('mode') != 'kinematic' else 0.0
         params = {'gravity': gravity} | pos_params

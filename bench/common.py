@@ -55,3 +55,19 @@ def table(rows: list[dict[str, Any]], columns: list[str] | None = None, floatfmt
     sep = '  '.join('-' * w for w in widths)
     body = '\n'.join('  '.join(v.ljust(w) for v, w in zip(row, widths)) for row in cells)
     return f'{line}\n{sep}\n{body}'
+
+
+def fast_stage_scene(scene_name: str, directory: Path) -> tuple[Path, dict[str, Any]]:
+    """The installed scene ``scene_name`` with the rotary stage at 4 rad/s (8 rad/s²), written
+    to ``directory/scene.yaml`` (so that positioning runs are not paced by the stage's 1 rad/s):
+    ``(path, scene dict)``."""
+    import yaml
+    from ament_index_python.packages import get_package_share_directory
+
+    src = Path(get_package_share_directory('softarm_sim')) / 'scenes' / f'{scene_name}.yaml'
+    scene = yaml.safe_load(src.read_text())
+    scene['name'] = f'{scene_name}_fast_stage'
+    scene['stage'] = {'max_speed': 4.0, 'max_acceleration': 8.0, 'initial_angle': 0.0}
+    path = Path(directory) / 'scene.yaml'
+    path.write_text(yaml.safe_dump(scene))
+    return path, scene
