@@ -91,7 +91,39 @@ def one_goal(scene_name: str, segment: int, kappa_goal: float, seed: int = 1) ->
     return row
 
 
-def sweep(scenes, fractions, segments=None) -> list[dict]:
+def planner_limit(scene_name: str, segment: int, sign: float) -> float:
+    """The largest curvature (1/m, planar, of sign ``sign``) of ``segment`` alone that the
+    positioner's planner allows in the scene (:class:`softarm.positioning.ArmLimits` at its
+    default ``max_fill_ratio``, the base sagged as predicted), by bisection."""
+    from softarm_sim.models.scene import load_scene
+
+    from softarm.ik import planar_bounds_from_spec
+    from softarm.positioning import ArmLimits
+
+    sc = load_scene(scene_name)
+    spec = sc.arm
+    gravity = 0.0 if sc.mechanics.mode == 'kinematic' else float(sc.mechanics.gravity)
+    limits = ArmLimits(spec, gravity)
+    L = np.asarray(spec.total_lengths, dtype=float)
+    lo, hi = planar_bounds_from_spec(spec)
+
+    def ok(k: float) -> bool:
+        kappa = np.zeros(spec.n_segments)
+        kappa[segment] = k
+        if segment != 0:
+            kappa[0] = limits.sagged_base(kappa, L)
+        return bool(limits.fill_ratios(kappa, L)[segment] <= limits.max_fill_ratio)
+
+    a, b = 0.0, float(hi[segment] if sign > 0 else lo[segment])
+    if ok(b):
+        return b
+    for _ in range(30):
+        m = 0.5 * (a + b)
+        a, b = (m, b) if ok(m) else (a, m)
+    return a
+
+
+def sweep(scenes, fractions, segments=None, planner: bool = False) -> list[dict]:
     from softarm.arm import ArmSpec
     from softarm.ik import planar_bounds_from_spec
 
@@ -108,23 +140,41 @@ def sweep(scenes, fractions, segments=None) -> list[dict]:
                     r['fraction'] = f
                     r['wall_s'] = time.monotonic() - w0
                     rows.append(r)
-                    print(f"{scene:9s} seg {s + 1} {f * 100:5.0f}% {r['goal']:+7.2f} 1/m: "
+                    _print(r)
+            if planner:
+                for sign in (1.0, -1.0):
+                    k = planner_limit(scene, s, sign)
+                    w0 = time.monotonic()
+                    r = one_goal(scene, s, k)
+                    r['fraction'] = 'planner'
+                    r['limit_fraction'] = k / float((hi if sign > 0 else lo)[s])
+                    r['wall_s'] = time.monotonic() - w0
+                    rows.append(r)
+                    _print(r)
+    return rows
+
+
+def _print(r: dict) -> None:
+    f = r['fraction']
+    f = f'{f * 100:5.0f}%' if isinstance(f, float) else f'{f} ({r["limit_fraction"] * 100:.0f}%)'
+    print(f"{r['scene']:9s} seg {r['segment']} {f} {r['goal']:+7.2f} 1/m: "
                           f"{'settled' if r['settled'] else 'NOT settled'} "
                           f"{r.get('time_s', float('nan')):6.1f} s, final {r.get('final', float('nan')):+7.2f}, "
                           f"piston {r.get('max_piston_mm', float('nan')):5.1f}/{r.get('guard_mm', float('nan')):4.1f} mm, "
-                          f"fill {r.get('peak_fill_ratio', float('nan')):4.2f} of guard {r.get('why', '')}", flush=True)
-    return rows
+          f"fill {r.get('peak_fill_ratio', float('nan')):4.2f} of the tested fill {r.get('why', '')}", flush=True)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--scenes', nargs='+', default=['kinematic', 'hanging'])
-    ap.add_argument('--fractions', nargs='+', type=float, default=[0.25, 0.5, 0.8, 1.0])
+    ap.add_argument('--fractions', nargs='*', type=float, default=[0.25, 0.5, 0.8, 1.0])
     ap.add_argument('--segments', nargs='+', type=int, default=None, help='1-based (default: all swept)')
+    ap.add_argument('--planner', action='store_true',
+                    help="also each segment to the positioner planner's limit in the scene, both signs")
     ap.add_argument('--name', default='')
     a = ap.parse_args(argv)
     segs = None if a.segments is None else [s - 1 for s in a.segments]
-    rows = sweep(a.scenes, a.fractions, segs)
+    rows = sweep(a.scenes, a.fractions, segs, a.planner)
     cols = ['scene', 'segment', 'fraction', 'goal', 'settled', 'time_s', 'final', 'max_piston_mm', 'guard_mm',
             'peak_fill_ratio']
     print(table(rows, cols, floatfmt='.3g'))
