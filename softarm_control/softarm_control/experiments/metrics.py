@@ -125,6 +125,8 @@ class Trial:
     """Positioning: the goal of the trial."""
     plans: list[np.ndarray] = field(default_factory=list)
     """Positioning: the curvature planned at each iteration (the goal's feedback), 1/m."""
+    plan_times: list[float] = field(default_factory=list)
+    """Positioning: when each plan was recorded (the recorder's clock, graph time), s."""
     verdict: Verdict | None = None
     """Positioning: distances and success by the paper's rule (None: no result recorded)."""
 
@@ -204,7 +206,7 @@ def load_run(bagdir: str | Path) -> Run:
         elif m.topic == MOVE_FEEDBACK_TOPIC:
             plan = np.asarray(m.msg.feedback.curvature_plan, dtype=float)
             if plan.size:
-                plans.setdefault(bytes(m.msg.goal_id.uuid).hex(), []).append(plan)
+                plans.setdefault(bytes(m.msg.goal_id.uuid).hex(), []).append((m.log_time_ns * 1e-9, plan))
     measured, reference = _series(meas, lengths), _series(ref, None)
     if measured.t.size == 0:
         raise ValueError(f'{bagdir}: no valid arm/state messages: nothing to analyse')
@@ -220,7 +222,9 @@ def load_run(bagdir: str | Path) -> Run:
     for tr in trials:
         tr.measured = measured.window(tr.t0, tr.t1, tr.session)
         tr.reference = reference.window(tr.t0, tr.t1, tr.session)
-        tr.plans = plans.get(tr.result.get('goal_id', ''), [])
+        got = plans.get(tr.result.get('goal_id', ''), [])
+        tr.plans = [p for _, p in got]
+        tr.plan_times = [t for t, _ in got]
         if tr.target is not None:
             _judge_positioning(tr, spec)
     try:

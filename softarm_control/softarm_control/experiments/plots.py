@@ -4,8 +4,8 @@
   all trials overlaid (Figs. 24, 25a, 26a);
 - :func:`plot_shape`: the arm in the sagittal plane at t = 20 s after each trial's start,
   reference (red) against measured (black) (Figs. 25b, 26b);
-- :func:`plot_positioning_configurations`: positioning, the first plan against the measured
-  configuration at the end, with the ball (Fig. 27a/b);
+- :func:`plot_positioning_configurations`: positioning, the first and second plans against the
+  measured configurations at their ends, with the ball (Fig. 27a/b);
 - :func:`plot_positioning_curvature`: positioning, κ_target against κ_meas over the first
   trial (Fig. 27d).
 
@@ -143,8 +143,9 @@ def plot_shape(run: Run, path: Path, lengths=None, passive_lengths=None, dpi: in
 
 
 def plot_positioning_configurations(run: Run, path: Path, max_trials: int = 4, dpi: int = 90) -> Path | None:
-    """Fig. 27a/b: the first plan (red) and the measured configuration at the end (blue) in the
-    trial's sagittal plane, with the ball and the goal point (+)."""
+    """Fig. 27a/b: the first plan (red) and the measured configuration when the second plan was
+    made (blue, dotted), the second plan (red, dashed) and the measured configuration at the end
+    (blue) in the trial's sagittal plane, with the ball and the goal point (+)."""
     from softarm.arm import ArmSpec
     from softarm.kinematics import planar_backbone
     from softarm.positioning import sagittal_target
@@ -161,9 +162,17 @@ def plot_positioning_configurations(run: Run, path: Path, max_trials: int = 4, d
         k_meas, gamma = t.measured.kappa[-1], float(t.measured.gamma[-1])
         lengths = t.measured.lengths
         lm = np.asarray(lengths) if lengths is not None and len(lengths) == len(L) else L
-        for k, color, label in ((t.plans[0], 'tab:red', 'plan (first)'), (k_meas, 'tab:blue', 'measured (end)')):
+        curves = [(t.plans[0], 'tab:red', '-', 'plan 1')]
+        if len(t.plans) > 1:
+            # measured when the second plan was made: the end of the first move
+            k1 = t.measured.at(t.plan_times[1]) if len(t.plan_times) > 1 else None
+            if k1 is not None:
+                curves.append((k1, 'tab:blue', ':', 'measured at plan 2'))
+            curves.append((t.plans[1], 'tab:red', '--', 'plan 2'))
+        curves.append((k_meas, 'tab:blue', '-', 'measured (end)'))
+        for k, color, style, label in curves:
             bb = planar_backbone(np.asarray(k), lm, 12)
-            ax.plot(bb[:, 0], -bb[:, 1], color=color, lw=2, label=label)
+            ax.plot(bb[:, 0], -bb[:, 1], color=color, ls=style, lw=2, label=label)
         _, cx, cy = sagittal_target(t.target.ball_center, gamma)
         ax.add_patch(plt.Circle((cx, -cy), radius, color='orange', alpha=0.5))
         _, px, py = sagittal_target(t.target.target, gamma)
