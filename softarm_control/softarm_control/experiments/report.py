@@ -84,7 +84,9 @@ def positioning_line(summary: dict[str, Any]) -> str:
     n, paper = summary.get('n_trials', 0), summary.get('paper') or {}
     return (f"{summary.get('n_succeeded', 0)}/{n} succeeded, {summary.get('n_contact', 0)}/{n} ended on "
             f"the ball (paper: {paper.get('successes', '—')}/{paper.get('trials', '—')}), distance median "
-            f"{_mm(summary.get('distance_median'))} mm, time to reach median "
+            f"{_mm(summary.get('distance_median'))} mm, time to contact median "
+            f"{_num(summary.get('time_to_contact_median_s'), '.1f')} s sim (p95 "
+            f"{_num(summary.get('time_to_contact_p95_s'), '.1f')}), time to reach median "
             f"{_num(summary.get('time_to_reach_median_s'), '.1f')} s sim")
 
 
