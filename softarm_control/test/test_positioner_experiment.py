@@ -52,6 +52,18 @@ def test_random_targets_are_statically_reachable_and_seeded():
         assert min(residual) <= 0.0 <= max(residual)
 
 
+def test_random_targets_are_within_what_the_channels_hold():
+    """A target whose shape needs more fill than the rupture guard holds under gravity is
+    refused by the positioner: the experiment draws none of those."""
+    from softarm.positioning import ArmLimits, plan_within_limits
+
+    limits = ArmLimits(SPEC, 9.80665)
+    for p, _, gamma in random_targets(10, seed=1):
+        _, x, y = sagittal_target(p, gamma)
+        lp = plan_within_limits((x, y), np.zeros(4), L, (LO, HI), limits)
+        assert lp.ok, lp.reason
+
+
 def test_a_straight_base_is_not_statically_reachable_for_a_bent_arm():
     """The reason for the gravity equilibrium: bending the active segments to +x sags the
     passive base to −x (the heavy arm's Sec. 7.1), by more than 1/m for these targets."""

@@ -47,16 +47,20 @@ def random_targets(n: int, seed: int, fraction: float = 0.35, base_margin: float
     :param fraction: of the curvature limits for the active segments.
     :param base_margin: the point must also be reachable (IK in the estimator's L_P → 0
         representation) with the base bent ± this from its equilibrium, 1/m.
+    The shape must also be one the channels hold within the rupture guard, and the point one the
+    positioner's planner reaches from rest (:class:`softarm.positioning.ArmLimits`,
+    :func:`~softarm.positioning.plan_within_limits`).
     :return: list of ``(point (3,), tangent (3,), gamma)`` in ``arm_base``.
     """
     from softarm.arm import ArmSpec
     from softarm.ik import inverse_kin, planar_bounds_from_spec
     from softarm.kinematics import THETA0_HANGING
-    from softarm.positioning import sagittal_target
+    from softarm.positioning import ArmLimits, plan_within_limits, sagittal_target
     from softarm.statics import ArmStatics, StaticsError, mass_point_positions
 
     spec = ArmSpec.default()
     statics = ArmStatics(spec, gravity=gravity)
+    limits = ArmLimits(spec, gravity)
     L = np.asarray(spec.total_lengths)
     lo, hi = planar_bounds_from_spec(spec)
     free = np.zeros(2 * spec.n_segments, bool)
@@ -85,6 +89,11 @@ def random_targets(n: int, seed: int, fraction: float = 0.35, base_margin: float
         _, x, y = sagittal_target(tip, 0.0)
         if not all(inverse_kin(x, y, k[0] + b, L, kappa_bounds=(lo, hi)).success
                    for b in (-base_margin, 0.0, base_margin)):
+            continue
+        # the channels must hold the shape within the rupture guard, and the positioner's
+        # planner (the same limits, the base's sag predicted) must reach the point from rest
+        if np.any(limits.fill_ratios(k, L) > limits.max_fill_ratio) or not plan_within_limits(
+                (x, y), np.zeros(spec.n_segments), L, (lo, hi), limits).ok:
             continue
         gamma = float(rng.uniform(-math.pi, math.pi))
         c, si = math.cos(gamma), math.sin(gamma)

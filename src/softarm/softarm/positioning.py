@@ -457,6 +457,10 @@ def plan_within_limits(goal_xy: ArrayLike, kappa_meas: ArrayLike, lengths: Array
     guard's fill has its bound on that side pulled in to a curvature it can hold, and the plan is
     made again; a goal that needs more is refused with the reason.
 
+    The plan, the base and the pulled bounds depend on where the iteration starts (the IK is
+    local and the sag feeds back into the plan), so a start that ends outside the limits is
+    followed by one from the measured base with the active segments straight.
+
     :param goal_xy: (2,) m. :param kappa_meas: (N,) measured, 1/m. :param lengths: (N,) m.
     :param kappa_bounds: ``(lo, hi)`` (N,), 1/m (``ArmSpec``'s, planar).
     """
@@ -464,11 +468,22 @@ def plan_within_limits(goal_xy: ArrayLike, kappa_meas: ArrayLike, lengths: Array
     if limits is None:
         plan = plan_shape(goal_xy, kappa_meas, lengths, kappa_bounds, kappa_init)
         return LimitedPlan(plan, float(kappa_meas[0]), np.zeros_like(kappa_meas))
+    bias = float(kappa_meas[0]) - limits.sagged_base(kappa_meas, lengths) if predict_sag else 0.0
+    first = _limited(goal_xy, kappa_meas, lengths, kappa_bounds, limits, kappa_init, predict_sag, rounds, bias)
+    if first.ok:
+        return first
+    straight = np.zeros_like(kappa_meas)
+    straight[0] = kappa_meas[0]
+    again = _limited(goal_xy, straight, lengths, kappa_bounds, limits, None, predict_sag, rounds, bias)
+    return again if again.ok else first
+
+
+def _limited(goal_xy, kappa_meas, lengths, kappa_bounds, limits: ArmLimits, kappa_init, predict_sag: bool,
+             rounds: int, bias: float) -> LimitedPlan:
+    """The fixed-point iteration of :func:`plan_within_limits` from ``kappa_meas``; ``bias`` is
+    the measured base's miss of the model's equilibrium, 1/m."""
     lo, hi = (np.array(b, dtype=float) for b in kappa_bounds)
-    bias = 0.0
     base = float(kappa_meas[0])
-    if predict_sag:
-        bias = base - limits.sagged_base(kappa_meas, lengths)
     km = kappa_meas.copy()
     pulled: dict[int, float] = {}
     plan = None
