@@ -47,9 +47,12 @@ Drives the measured curvatures (``arm/state``) to a goal along a realisable traj
   ``arm/reference`` carry the loop time too, the capture stamp of the measurement they answer:
   the reference lines up with the measurement it was compared to, and a simulator stepping in
   lockstep (``sim_hardware`` ``lockstep``) can tell that its frame was answered.
-  ``arm/state`` is taken with a queue depth of 1:
-  a loop that falls behind acts on the newest measurement, not on a backlog (on a loaded
-  machine a depth of 10 added ~80 ms of delay and made the tip segment ring).
+  **Newest measurement first**: a loop that falls behind acts on the newest ``arm/state``, never
+  on a backlog (on a loaded machine answering a queue of 10 added ~80 ms of delay and made the
+  tip segment ring): each callback first takes every newer sample already waiting and answers
+  only the newest; the others are counted (``states_skipped`` on ``/diagnostics``). The queue
+  (``STATE_QUEUE_DEPTH``) only holds what arrives while a cycle runs, so that nothing is dropped
+  uncounted.
 * **Stamps** (loop on stamps only): a state whose stamp jumped is refused by
   :class:`softarm.control.StampGate`: earlier than the last accepted stamp, or more than
   ``stamp_max_step`` after it *and* more than ``stamp_max_lead`` ahead of this node's clock (sim
@@ -61,7 +64,8 @@ Drives the measured curvatures (``arm/state``) to a goal along a realisable traj
 * **Diagnostics**: once a second (steady clock) a ``DiagnosticStatus`` ``configuration_controller:
   control`` on ``/diagnostics``: the state (``goal running``, ``regulating``, ``holding``,
   ``released``, ``idle``, ``stopped``), WARN while stopped or when states were refused in the last
-  second, and the counts (control cycles, refused stamps per reason, refused goals, stops).
+  second, and the counts (control cycles, arm/state skipped for a newer one, refused stamps per
+  reason, refused goals, stops).
 
 Never blocking: the action's execute callback starts the goal and returns the future of its result,
 which the control loop or the watchdog completes when the goal ends (:class:`softarm_ros.actions.ActionServer`:
@@ -108,7 +112,8 @@ from softarm_control.conversions import (GoalError, arm_state_to_numpy, cylinder
                                          feedback_msg, reference_msg, result_msg,
                                          shape_goal_from_msg)
 
-__all__ = ['ConfigurationController', 'ControllerParams', 'make_node', 'main', 'default_parameters']
+__all__ = ['ConfigurationController', 'ControllerParams', 'make_node', 'main', 'default_parameters',
+           'STATE_QUEUE_DEPTH']
 
 NODE_NAME = 'configuration_controller'
 RUNTIME_PARAMETERS = ('kp', 'ki', 'feedforward')
@@ -119,6 +124,9 @@ Every goal kept is in every ``arm/shape/_action/status`` message: sine tracking 
 goals/s, and with 900 s the array grew to ~1900 goals (~55 kB a message, several a goal) by
 the end of a session, which starved the runner (gaps of up to 0.5 s between its goals).
 Clients ask for the result right after the goal is accepted (SoftArmCommander does)."""
+#: ``arm/state`` samples held while a control cycle runs; every one but the newest is skipped,
+#: counted. Deep enough that a stall of the node (~0.25 s at 360 Hz) loses none uncounted.
+STATE_QUEUE_DEPTH = 100
 #: ``gas_volume0`` value meaning "the arm's closed gas volume" (``ArmSpec.gas_volume0``).
 GAS_VOLUME_FROM_ARM = -1.0
 
@@ -237,6 +245,7 @@ class ConfigurationController(Node):
         self._meas_stamp = -math.inf         # its capture stamp, s (loop time with time_source stamp)
         self._meas_stamp_msg = None          # the same stamp as received (exact, for our stamps)
         self.cycles = 0                       # control steps done (diagnostics, benchmarks)
+        self.states_skipped = 0               # arm/state not answered: a newer one was waiting
         self.stamps = StampGate(p.stamp_max_step, p.stamp_max_lead)  # the loop's stamp rule
         self._refused_reported = 0            # stamps refused (not before_clock) at the last diagnostics
         self.goals_refused = 0                # goals aborted at once (invalid, stopped, no state)
@@ -249,9 +258,9 @@ class ConfigurationController(Node):
         self._action_group = ReentrantCallbackGroup()
         self._cmd_pub = self.create_publisher(CylinderCommand, 'cylinders/command', 10)
         self._ref_pub = self.create_publisher(ArmState, 'arm/reference', 10)
-        # depth 1: a loop that falls behind acts on the newest measurement, never on a queue of
-        # old ones (Algorithm 2: "when a new measurement is available")
-        self._state_sub = self.create_subscription(ArmState, 'arm/state', self._on_state, 1,
+        # every sample is queued, and each callback answers only the newest (Algorithm 2: "when a
+        # new measurement is available"), counting the others: see _newest_state
+        self._state_sub = self.create_subscription(ArmState, 'arm/state', self._on_state, STATE_QUEUE_DEPTH,
                                                    callback_group=self._control_group)
         self._watchdog = self.create_timer(1.0 / p.hold_rate, self._on_watchdog,
                                            callback_group=self._control_group)
@@ -359,7 +368,22 @@ class ConfigurationController(Node):
         """Whether the loop's time comes from the stamps, so that they must pass the stamp rule."""
         return self.params.time_source == 'stamp' and self._control_timer is None
 
+    def _newest_state(self, msg: ArmState) -> ArmState:
+        """``msg`` or, when newer ``arm/state`` samples are already waiting, the newest of them;
+        the others are counted in :attr:`states_skipped` (executor thread)."""
+        sub = self._state_sub
+        skipped = 0
+        with sub.handle:
+            while (got := sub.handle.take_message(ArmState, False)) is not None:
+                skipped += 1
+                msg = got[0]
+        if skipped:
+            with self._lock:
+                self.states_skipped += skipped
+        return msg
+
     def _on_state(self, msg: ArmState) -> None:
+        msg = self._newest_state(msg)
         m = arm_state_to_numpy(msg, self.spec.n_segments)
         now = self._now()
         if not m.valid or m.age > self.params.stale_timeout:
@@ -488,7 +512,8 @@ class ConfigurationController(Node):
             bad = total - refused['before_clock']      # waiting for /clock is no fault
             recent = bad - self._refused_reported
             self._refused_reported = bad
-            values = {'state': state, 'cycles': self.cycles, 'stamps_accepted': self.stamps.accepted,
+            values = {'state': state, 'cycles': self.cycles, 'states_skipped': self.states_skipped,
+                      'stamps_accepted': self.stamps.accepted,
                       'stamps_refused': total,
                       **{f'stamps_refused_{k}': v for k, v in refused.items()},
                       'clock_resets': self.stamps.clock_resets, 'last_stamp': f'{self.stamps.last:.9f}',

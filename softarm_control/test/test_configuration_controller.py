@@ -345,3 +345,75 @@ def test_a_running_goal_leaves_the_events_executor_idle_between_measurements(rcl
         thread.join(timeout=5.0)
         for n in (ctrl, plant, client_node):
             n.destroy_node()
+
+
+def test_a_backlog_of_states_is_answered_newest_first_and_the_skipped_are_counted(rclpy_context):
+    """States that queue up while the controller is busy were answered one by one or dropped
+    uncounted (a queue depth of 1); it answers the newest waiting and counts the others, on
+    ``/diagnostics`` too (on the EventsExecutor ``main`` spins)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from softarm_ros.executors import events_executor
+
+    ctrl = make_node(context=rclpy_context, parameter_overrides=FAST)
+    client_node = Node('test_client', context=rclpy_context)
+    client = ActionClient(client_node, ShapeTarget, 'arm/shape')
+    seen, commands, skipped_diag = [], [], []
+    client_node.create_subscription(ArmState, 'arm/state', lambda m: seen.append(m), 100)
+    client_node.create_subscription(CylinderCommand, 'cylinders/command', lambda m: commands.append(
+        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec), 100)
+    client_node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: skipped_diag.extend(
+        int(kv.value) for st in m.status for kv in st.values if kv.key == 'states_skipped'), 10)
+    pub = client_node.create_publisher(ArmState, 'arm/state', 10)
+    peers = SingleThreadedExecutor(context=rclpy_context)
+    peers.add_node(client_node)
+    thread = threading.Thread(target=peers.spin, daemon=True)
+    thread.start()
+    ex = events_executor(context=rclpy_context)       # the controller's, spun by this thread only
+    ex.add_node(ctrl)
+
+    def spin_until(pred, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not pred():
+            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+            ex.spin_once(timeout_sec=0.05)
+
+    def publish(t_ns):
+        msg = ArmState(curvature=[0.0, 1.0, -1.0, 2.0], valid=True)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 10**9)
+        pub.publish(msg)
+        return msg.header.stamp
+    try:
+        assert client.wait_for_server(timeout_sec=10.0)
+        deadline = time.monotonic() + 10.0
+        while ctrl._meas is None:                       # discovery: until the controller hears us
+            assert time.monotonic() < deadline, 'the controller never heard arm/state'
+            publish(ctrl.get_clock().now().nanoseconds)
+            ex.spin_once(timeout_sec=0.1)
+        send = client.send_goal_async(ShapeTarget.Goal(curvature=GOAL_S, active=ACTIVE, max_velocity=1.0))
+        spin_until(send.done, 10.0, 'the goal response')
+        assert send.result().accepted
+        for _ in range(5):                               # one at a time: each answered
+            stamp = publish(ctrl.get_clock().now().nanoseconds)
+            spin_until(lambda: ctrl._meas_stamp_msg == stamp and commands, 10.0, 'an answer')
+        n = 20
+        t0 = ctrl.get_clock().now().nanoseconds
+        stamps = [t0 + k * 10**5 for k in range(n)]     # 0.1 ms apart, after every earlier one
+        seen.clear()
+        for t in stamps:                                # while the controller is not spun
+            publish(t)
+        wait_for(lambda: len(seen) >= n, 10.0, 'the burst delivered')
+        cycles0, skipped0 = ctrl.cycles, ctrl.states_skipped
+        spin_until(lambda: stamps[-1] in commands, 10.0, 'the answer to the newest state')
+        spin_until(lambda: ctrl.cycles - cycles0 + ctrl.states_skipped - skipped0 == n, 5.0,
+                   'every state of the burst answered or counted')
+        assert ctrl.states_skipped - skipped0 >= n // 2, (ctrl.cycles - cycles0, ctrl.states_skipped - skipped0)
+        answered = [t for t in commands if t in stamps]
+        assert len(answered) == ctrl.cycles - cycles0 and answered[-1] == stamps[-1]
+        spin_until(lambda: skipped_diag and skipped_diag[-1] == ctrl.states_skipped, 5.0,
+                   'states_skipped on /diagnostics')
+    finally:
+        ex.shutdown()
+        peers.shutdown(timeout_sec=2.0)
+        thread.join(timeout=5.0)
+        for node in (ctrl, client_node):
+            node.destroy_node()
