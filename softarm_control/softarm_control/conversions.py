@@ -5,6 +5,7 @@ messages (ARCHITECTURE.md): curvature 1/m, piston displacement m, time s.
 """
 from __future__ import annotations
 
+import array
 import math
 from dataclasses import dataclass
 
@@ -17,7 +18,7 @@ from softarm_ros.stamps import seconds_from_time
 from softarm.arm import ArmSpec
 
 __all__ = ['MeasuredState', 'ShapeGoal', 'GoalError', 'arm_state_to_numpy', 'reference_msg',
-           'cylinder_command_msg', 'shape_goal_from_msg', 'validate_shape_goal', 'feedback_msg',
+           'cylinder_command_msg', 'float64_array', 'shape_goal_from_msg', 'validate_shape_goal', 'feedback_msg',
            'result_msg']
 
 
@@ -59,15 +60,21 @@ def arm_state_to_numpy(msg: ArmState, n_segments: int) -> MeasuredState:
                          seconds_from_time(msg.header.stamp))
 
 
+def float64_array(values) -> array.array:
+    """``values`` as the ``array('d')`` a ``float64[]`` message field holds: assigned as is, where a
+    list is checked element by element (the control loop's hot path, twice a cycle)."""
+    return array.array('d', np.ascontiguousarray(values, dtype=float).tobytes())
+
+
 def reference_msg(kappa: np.ndarray, stamp: Time, gamma: float = 0.0, lengths=None) -> ArmState:
     """``arm/reference``: κ_target along the trajectory (frame ``arm_base``)."""
     msg = ArmState()
     msg.header.stamp = stamp
     msg.header.frame_id = 'arm_base'
     msg.gamma = float(gamma)
-    msg.curvature = [float(x) for x in kappa]
+    msg.curvature = float64_array(kappa)
     if lengths is not None:
-        msg.length = [float(x) for x in lengths]
+        msg.length = float64_array(lengths)
     msg.valid = True
     return msg
 
@@ -76,7 +83,7 @@ def cylinder_command_msg(positions: np.ndarray, stamp: Time) -> CylinderCommand:
     """``cylinders/command``: piston displacement per cylinder from fully retracted, m."""
     msg = CylinderCommand()
     msg.header.stamp = stamp
-    msg.position = [float(x) for x in positions]
+    msg.position = float64_array(positions)
     return msg
 
 

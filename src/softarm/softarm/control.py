@@ -54,6 +54,21 @@ class ControlError(ValueError):
     """Invalid controller gains, limits or inputs."""
 
 
+def _vector(name: str, value: ArrayLike, n: int) -> np.ndarray:
+    """``value`` as a finite (N,) float array (not copied when it is one), for the hot path.
+
+    :raises ControlError: on another shape or a non-finite entry.
+    """
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        if arr.ndim != 0:
+            raise ControlError(f'{name} must have one entry per segment ({n}), got shape {arr.shape}')
+        arr = np.full(n, float(arr))
+    if not np.isfinite(arr).all():
+        raise ControlError(f'{name} must be finite, got {arr.tolist()}')
+    return arr
+
+
 def _per_segment(name: str, value: ArrayLike, n: int) -> np.ndarray:
     arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy() if np.ndim(value) == 0 \
         else np.asarray(value, dtype=float).copy()
@@ -172,21 +187,30 @@ class CurvaturePI:
         :return: (N,) output displacement command, m, within ``[u_min, u_max]``.
         :raises ControlError: on a wrong shape, a non-finite input or a negative ``dt``.
         """
+        # the control loop's hot path (every measurement): few numpy calls, each on (N,) arrays
         g, n = self._gains, self._gains.n
-        e = _per_segment('error', error, n)
-        ff = np.zeros(n) if feedforward is None else _per_segment('feedforward', feedforward, n)
-        if not (np.isfinite(dt) and dt >= 0.0):
+        e = _vector('error', error, n)
+        ff = _vector('feedforward', feedforward, n) if feedforward is not None else None
+        if not (math.isfinite(dt) and dt >= 0.0):
             raise ControlError(f'dt must be finite and >= 0, got {dt!r}')
-        on = np.ones(n, bool) if mask is None else np.broadcast_to(np.asarray(mask, bool), (n,))
-        v = ff + g.kp * e + self._integral
-        u = np.clip(v, g.u_min, g.u_max)
-        pushing_high = (v >= g.u_max) & (e > 0)
-        pushing_low = (v <= g.u_min) & (e < 0)
-        integrate = on & ~(pushing_high | pushing_low)
-        new_i = self._integral + np.where(integrate, g.ki * e * dt, 0.0)
-        new_i = np.clip(new_i, g.u_min - ff, g.u_max - ff)
-        self._integral = np.where(on, new_i, self._integral)
-        self._output = np.where(on, u, 0.0)
+        v = g.kp * e + self._integral if ff is None else ff + g.kp * e + self._integral
+        u = np.minimum(np.maximum(v, g.u_min), g.u_max)
+        stop = ((v >= g.u_max) & (e > 0)) | ((v <= g.u_min) & (e < 0))   # pushing into a limit
+        if mask is not None:
+            on = np.asarray(mask, bool)
+            if on.shape != (n,):
+                on = np.broadcast_to(on, (n,))
+            stop |= ~on
+        new_i = self._integral + np.where(stop, 0.0, g.ki * e * dt)
+        if ff is None:
+            new_i = np.minimum(np.maximum(new_i, g.u_min), g.u_max)
+        else:
+            new_i = np.minimum(np.maximum(new_i, g.u_min - ff), g.u_max - ff)
+        if mask is None:
+            self._integral, self._output = new_i, u
+        else:
+            self._integral = np.where(on, new_i, self._integral)
+            self._output = np.where(on, u, 0.0)
         return self._output.copy()
 
 
@@ -272,6 +296,10 @@ class _LoopGoal:
     succeeded: bool = False
     in_tolerance_since: float | None = None
     error_filtered: np.ndarray | None = None
+    duration: float = field(init=False)     #: the trajectory's t_f, s (asked every step)
+
+    def __post_init__(self) -> None:
+        self.duration = self.traj.duration
 
 
 class ShapeController:
@@ -411,11 +439,12 @@ class ShapeController:
         o = self.options
         meas = np.asarray(measured, dtype=float).reshape(self.spec.n_segments)
         act = g.active
-        t = now - g.t0
+        t = float(now - g.t0)
         ref = np.where(act, g.traj.position(t), meas)
         dt = 0.0 if self._last_step is None else min(max(now - self._last_step, 0.0), o.max_dt)
         self._last_step = now
-        u = self.pi.update(np.where(act, ref - meas, 0.0), dt, self._ff(ref, act), mask=act)
+        u = self.pi.update(np.where(act, ref - meas, 0.0), dt, self._ff(ref, act) if self.feedforward else None,
+                           mask=act)
         alloc = allocate(u * self._area, self.spec, active=act, **self._alloc_kw)
         self._u_last = alloc.command / self._area
         self._positions = alloc.positions
@@ -424,9 +453,9 @@ class ShapeController:
         if g.error_filtered is None or o.error_filter <= 0.0:
             g.error_filtered = err.copy()
         else:
-            g.error_filtered = g.error_filtered + (1.0 - np.exp(-dt / o.error_filter)) * (err - g.error_filtered)
+            g.error_filtered = g.error_filtered + (1.0 - math.exp(-dt / o.error_filter)) * (err - g.error_filtered)
         status = LoopStatus.REGULATING if g.succeeded else LoopStatus.RUNNING
-        if not g.succeeded and t >= g.traj.duration:
+        if not g.succeeded and t >= g.duration:
             within = bool(np.all(np.abs(g.error_filtered[act]) <= g.tolerance))
             if not within:
                 g.in_tolerance_since = None
@@ -435,7 +464,7 @@ class ShapeController:
             if within and now - g.in_tolerance_since >= o.settle_time:
                 g.succeeded = True
                 status = LoopStatus.SUCCEEDED
-            elif t > g.traj.duration + o.goal_timeout:
+            elif t > g.duration + o.goal_timeout:
                 status = LoopStatus.TIMED_OUT
                 self._holding = True
         return LoopOutput(alloc.positions, ref, err, g.error_filtered.copy(), np.where(act, meas - ref, 0.0),

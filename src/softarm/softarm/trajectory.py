@@ -104,7 +104,8 @@ class TrapezoidalTrajectory:
 
     def position(self, t: ArrayLike) -> np.ndarray:
         """κ_target(t), 1/m: ``(N,)`` for scalar t, ``(T..., N)`` for an array of times (s)."""
-        t = self._t(t)
+        if not isinstance(t, float):
+            t = self._t(t)
         a, v, d = self.accel, self.v_peak, self.direction
         u0, a1 = self._phase1()
         t1, tf = self.t_ramp, self.t_final
