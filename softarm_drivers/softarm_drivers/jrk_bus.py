@@ -29,6 +29,15 @@ Writing: a burst's packets are queued and written as the wire frees, never more 
 ``WRITE_LEAD`` s of bytes ahead of it (a whole cycle's burst would otherwise sit in the OS and USB
 buffers ahead of anything written later); the line stays as busy as before.
 
+New targets do not wait for the next cycle: :meth:`JrkBusWorker.set_targets` wakes the thread
+(also out of a read it is waiting in), which puts a "Set target" for every channel whose target
+changed at the head of the queue, in place of that channel's queued, older one, and writes it as
+the wire frees -- within ``WRITE_LEAD`` of the command, in the middle of a cycle, also while the
+line waits for the controllers' answers (RX and TX are separate wires). Queued read requests are
+overtaken by at most ``OVERTAKE_BYTES`` per cycle, so reads are never starved by a stream of
+commands faster than the line; the next cycle re-sends every target as before (the keep-alive of
+the Jrks' serial timeout). A batch read-back of a controller may then show either target.
+
 Motors off: :meth:`JrkBusWorker.motors_off` wakes the thread, and its "Motor off" packets go out
 at once, even in the middle of a cycle (between a read request and its answer), ahead of the
 packets still queued; a queued "Set target" of a controller turned off is dropped. When every
@@ -111,6 +120,7 @@ class ChannelState:
     device: int | None
     commanded: int | None = None        #: the target asked for; None = motor off
     sent: float | None = None           #: rate-limited target last sent
+    sent_at: float | None = None        #: monotonic s when ``sent`` was computed (the rate limit's dt)
     off_pending: bool = False
     feedback: int | None = None
     target_read: int | None = None
@@ -139,6 +149,7 @@ class BusStats:
     state_reads: int = 0
     batch_fallbacks: int = 0
     off_flushes: int = 0            #: "Motor off" packets written in the middle of a cycle
+    fresh_targets: int = 0          #: "Set target" packets written ahead of the cycle for a new command
     t_start: float = field(default_factory=time.monotonic)
 
 
@@ -173,10 +184,12 @@ class JrkBusWorker(SerialWorker):
         self._rr = 0
         self.commanding = False
         self._off_requested = False
-        self._last_cycle = None
         self._wire_free = 0.0       # monotonic time the bytes written so far are off the wire
         self._tx: deque[tuple[int | None, str, bytes]] = deque()   # (channel, kind, packet) to write
         self._dropped: set[int] = set()   # channels whose queued target a "Motor off" dropped
+        self._fresh = False         # set_targets changed a target since the last packets were built
+        self._fresh_sent: dict[int, set[int]] = {}   # targets written mid-cycle, per channel
+        self._overtaken = 0         # bytes of fresh targets put ahead of queued reads this cycle
         self._reads = [jrk.Var.FEEDBACK, jrk.Var.TARGET,
                        jrk.Var.CURRENT if self._cs.current_ma else jrk.Var.CURRENT_LOW_RES,
                        jrk.Var.ERROR_FLAGS_HALTING]
@@ -208,11 +221,26 @@ class JrkBusWorker(SerialWorker):
         return out
 
     def set_targets(self, targets: dict[int, int]) -> None:
-        """New targets (Jrk units) for some channels; sent from the next cycle."""
+        """New targets (Jrk units) for some channels; those that changed go out at once (within
+        ``WRITE_LEAD`` of the wire, see the module docstring), every one again each cycle."""
+        changed = False
         with self._lock:
             for ch, t in targets.items():
-                if ch in self.channels:
-                    self.channels[ch].commanded = int(t)
+                st = self.channels.get(ch)
+                if st is not None and st.commanded != int(t):
+                    st.commanded = int(t)
+                    changed = True
+            if changed:
+                self._fresh = True
+        if changed:
+            self.wake()
+            s = self._serial
+            cancel = getattr(s, 'cancel_read', None)
+            if cancel is not None:     # out of a read the thread waits in (posix ports)
+                try:
+                    cancel()
+                except (OSError, ValueError, serial.SerialException):
+                    pass
 
     def motors_off(self, channels=None) -> None:
         """Turn motors off (all by default): "Motor off" goes out now, within the current cycle."""
@@ -315,9 +343,9 @@ class JrkBusWorker(SerialWorker):
             offs.insert(0, (None, 'off', jrk.motor_off(None, crc)))
         return offs
 
-    def _motion_packets(self, dt: float, sent_now: dict[int, int]) -> list[tuple[int | None, str, bytes]]:
+    def _motion_packets(self, now: float, sent_now: dict[int, int]) -> list[tuple[int | None, str, bytes]]:
         """This cycle's "Motor off" / "Set target" / RAM settings packets (call with the lock held)."""
-        crc, rates, fb_map = self.config.crc, self.config.max_rate_units, self.config.feedback_to_target
+        crc = self.config.crc
         pk = self._off_packets()
         for ch, st in self.channels.items():
             if st.settings_pending:
@@ -328,19 +356,67 @@ class JrkBusWorker(SerialWorker):
             if any(c == ch and kind == 'off' for c, kind, _ in pk):
                 continue
             if self.commanding and st.commanded is not None:
-                t = float(st.commanded)
-                if rates is not None and st.sent is None and st.feedback is not None:
-                    gain, offset = fb_map[ch] if fb_map is not None else (1.0, 0.0)
-                    st.sent = gain * st.feedback + offset      # ramp from where the piston is
-                if rates is not None and st.sent is not None and rates[ch] > 0:
-                    step = rates[ch] * dt
-                    t = st.sent + max(-step, min(step, t - st.sent))
-                st.sent = t
-                sent_now[ch] = int(round(t))
+                sent_now[ch] = self._next_target(ch, st, now)
                 pk.append((ch, 'target', jrk.set_target(sent_now[ch], st.device, crc)))
                 self.stats.commands += 1
         self._off_requested = False
+        self._fresh = False
         return pk
+
+    def _next_target(self, ch: int, st: ChannelState, now: float) -> int:
+        """The target to send ``ch`` at monotonic time ``now`` (s): its command, moved at most
+        ``max_rate_units`` times the time since the last one was sent (lock held); Jrk units."""
+        rates, fb_map = self.config.max_rate_units, self.config.feedback_to_target
+        t = float(st.commanded)
+        dt = 0.0
+        if rates is not None and st.sent is None and st.feedback is not None:
+            gain, offset = fb_map[ch] if fb_map is not None else (1.0, 0.0)
+            st.sent = gain * st.feedback + offset      # ramp from where the piston is
+        elif st.sent_at is not None:
+            dt = max(0.0, now - st.sent_at)
+        if rates is not None and st.sent is not None and rates[ch] > 0:
+            step = rates[ch] * dt
+            t = st.sent + max(-step, min(step, t - st.sent))
+        st.sent = t
+        st.sent_at = now
+        return int(round(t))
+
+    def _flush_fresh(self) -> None:
+        """Write the targets changed since the packets were built, now: at the head of the queue,
+        in place of the same channels' queued targets (ahead of queued reads by at most
+        ``OVERTAKE_BYTES`` per cycle)."""
+        crc = self.config.crc
+        with self._lock:
+            self._fresh = False
+            if not self.commanding:
+                return
+            now = time.monotonic()
+            pk = []
+            for ch, st in self.channels.items():
+                if st.commanded is None or st.off_pending or st.sent is None:
+                    continue      # off, or never sent: the cycle starts it (its ramp from the piston)
+                last = int(round(st.sent))
+                if last == st.commanded:
+                    continue      # the target in the queue or on the wire is this one
+                units = self._next_target(ch, st, now)
+                self._fresh_sent.setdefault(ch, set()).add(units)
+                pk.append((ch, 'target', jrk.set_target(units, st.device, crc)))
+                self.stats.commands += 1
+        if not pk:
+            return
+        chs = {p[0] for p in pk}
+        rest = [p for p in self._tx if not (p[1] == 'target' and p[0] in chs)]
+        size = sum(len(p[2]) for p in pk)
+        reads = [i for i, p in enumerate(rest) if p[1] == 'read']
+        if reads and self._overtaken + size > OVERTAKE_BYTES:
+            at = reads[-1] + 1        # this cycle's reads have waited enough: after them
+        else:
+            at = 0
+            if reads:
+                self._overtaken += size
+        self._tx = deque(rest[:at] + pk + rest[at:])
+        self.stats.fresh_targets += len(pk)
+        self._pump()
 
     def _flush_offs(self) -> None:
         """Write the "Motor off" asked for since this cycle's packets were built, now, ahead of
@@ -380,22 +456,24 @@ class JrkBusWorker(SerialWorker):
             self._write(bytes(out))
 
     def _drain(self) -> None:
-        """Write everything queued (serving a stop meanwhile)."""
+        """Write everything queued (serving a stop and new targets meanwhile)."""
         while self._tx:
             if self._off_requested:
                 self._flush_offs()
+            if self._fresh:
+                self._flush_fresh()
             self._pump()
             if self._tx:
                 time.sleep(0.001)   # the worker thread pacing the line: the wire frees meanwhile
 
     def _cycle(self) -> None:
         now = time.monotonic()
-        dt = 0.0 if self._last_cycle is None else now - self._last_cycle
-        self._last_cycle = now
         sent_now: dict[int, int] = {}
         self._dropped = set()
+        self._fresh_sent = {}
+        self._overtaken = 0
         with self._lock:
-            buf = self._motion_packets(dt, sent_now)
+            buf = self._motion_packets(now, sent_now)
         chans = list(self.channels)
         k = min(self.config.reads_per_cycle, len(chans))
         chosen = [chans[(self._rr + i) % len(chans)] for i in range(k)]
@@ -425,6 +503,8 @@ class JrkBusWorker(SerialWorker):
             self._flush_offs()
         elif rest > 0:
             self._wait(rest)
+        if self._fresh:
+            self._flush_fresh()
 
     def _write(self, data: bytes) -> None:
         self._serial.write(data)
@@ -439,6 +519,8 @@ class JrkBusWorker(SerialWorker):
         while len(data) < n:
             if self._off_requested:   # a stop does not wait for this answer: the TX line is free
                 self._flush_offs()
+            if self._fresh:           # nor does a new target
+                self._flush_fresh()
             self._pump()
             chunk = self._serial.read(n - len(data))
             if chunk:
@@ -521,7 +603,8 @@ class JrkBusWorker(SerialWorker):
                 vals = self._decode(reads, data[i:i + m])
                 i += m
                 if vals is None or (ch in sent_now and ch not in self._dropped
-                                    and vals[jrk.Var.TARGET] != sent_now[ch]):
+                                    and vals[jrk.Var.TARGET] != sent_now[ch]
+                                    and vals[jrk.Var.TARGET] not in self._fresh_sent.get(ch, ())):
                     break
                 decoded.append((ch, vals))
         if len(decoded) == len(plan):
@@ -578,3 +661,6 @@ class JrkBusWorker(SerialWorker):
 LEGACY_CURRENT_A_PER_UNIT = math.nan
 #: The most bytes (as s of wire time) written ahead of the wire: what a stop may wait behind.
 WRITE_LEAD = 0.004
+#: Bytes of new targets that may go ahead of a cycle's queued read requests (two full bursts of
+#: 16 Pololu-protocol "Set target"s): reads wait at most that long for a stream of commands.
+OVERTAKE_BYTES = 128

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -130,3 +131,58 @@ def test_the_rate_limit_ramps_from_the_piston_in_target_units(tmp_path):
             assert all(emu.device(i).target == 1100 for i in range(16))
         finally:
             w.stop()
+
+
+
+def test_a_new_target_goes_out_at_once_not_after_the_cycle_in_progress(tmp_path):
+    """A new command's "Set target" waited for the next bus cycle, i.e. for the reads in
+    progress, here a silent controller's ``response_timeout`` of 1 s; it goes out at the head of
+    the queue while the line waits for answers (RX and TX are separate wires)."""
+    import random
+    import threading
+
+    from softarm.protocols import jrk
+    from softarm_sim.rig import NoisyLine
+
+    rng = random.Random(7)
+    timeout = 1.0
+    wire: list[tuple[int, float]] = []          # (byte, wire time s) the bus receives
+    lock = threading.Lock()
+    with JrkEmulator(range(16), link=tmp_path / 'bus') as emu:
+        line = NoisyLine(emu.bus)
+
+        def tap(b, t):
+            with lock:
+                wire.append((b, t))
+        line.tap = tap
+        emu.server.device = line
+        w = JrkBusWorker(PortConfig(emu.url, tuple(range(16)), tuple(range(16))),
+                         BusConfig(reads_per_cycle=16, response_timeout=timeout))
+        w.open()
+        assert all(w.probe().values())
+        w.set_commanding(True)
+        w.set_targets({i: 1000 for i in range(16)})
+        emu.device(15).dead = True                # every cycle now waits ``timeout`` for it
+        w.start()
+        delays = []                               # s from set_targets to the target's first byte
+        try:
+            wait_until(lambda: w.stats.cycles > 1, 10.0, what='the bus cycling')
+            for k in range(6):
+                value = 1100 + 10 * k
+                packet = jrk.set_target(value, 0)
+                with lock:
+                    n0 = len(wire)
+                t_set = time.monotonic()
+                w.set_targets({i: value for i in range(16)})
+
+                def seen():
+                    with lock:
+                        return packet in bytes(b for b, _ in wire[n0:])
+                wait_until(seen, 10.0, what=f'target {value} on the wire')
+                with lock:
+                    got = wire[n0:]
+                delays.append(got[bytes(b for b, _ in got).index(packet)][1] - t_set)
+                time.sleep(rng.uniform(0.0, timeout))   # another phase of the cycle next time
+        finally:
+            w.stop()
+    assert max(delays) < timeout / 2, f'delays {sorted(round(d, 3) for d in delays)} s'
