@@ -29,14 +29,13 @@ Writing: a burst's packets are queued and written as the wire frees, never more 
 ``WRITE_LEAD`` s of bytes ahead of it (a whole cycle's burst would otherwise sit in the OS and USB
 buffers ahead of anything written later); the line stays as busy as before.
 
-New targets do not wait for the next cycle: :meth:`JrkBusWorker.set_targets` wakes the thread
-(also out of a read it is waiting in), which puts a "Set target" for every channel whose target
-changed at the head of the queue, in place of that channel's queued, older one, and writes it as
-the wire frees -- within ``WRITE_LEAD`` of the command, in the middle of a cycle, also while the
-line waits for the controllers' answers (RX and TX are separate wires). Queued read requests are
-overtaken by at most ``OVERTAKE_BYTES`` per cycle, so reads are never starved by a stream of
-commands faster than the line; the next cycle re-sends every target as before (the keep-alive of
-the Jrks' serial timeout). A batch read-back of a controller may then show either target.
+New targets do not wait for the next cycle. A "Set target" still queued takes its channel's
+newest target when it is written (late binding: no extra bytes), and while the line waits for the
+controllers' answers with nothing left to write (RX and TX are separate wires),
+:meth:`JrkBusWorker.set_targets` wakes the thread (also out of the read it waits in), which writes
+a "Set target" for every channel whose target changed at once. Read requests are never overtaken;
+the next cycle re-sends every target as before (the keep-alive of the Jrks' serial timeout). A
+batch read-back of a controller may then show either target.
 
 Motors off: :meth:`JrkBusWorker.motors_off` wakes the thread, and its "Motor off" packets go out
 at once, even in the middle of a cycle (between a read request and its answer), ahead of the
@@ -149,7 +148,7 @@ class BusStats:
     state_reads: int = 0
     batch_fallbacks: int = 0
     off_flushes: int = 0            #: "Motor off" packets written in the middle of a cycle
-    fresh_targets: int = 0          #: "Set target" packets written ahead of the cycle for a new command
+    fresh_targets: int = 0          #: "Set target" packets rebuilt or written mid-cycle for a new command
     t_start: float = field(default_factory=time.monotonic)
 
 
@@ -188,8 +187,8 @@ class JrkBusWorker(SerialWorker):
         self._tx: deque[tuple[int | None, str, bytes]] = deque()   # (channel, kind, packet) to write
         self._dropped: set[int] = set()   # channels whose queued target a "Motor off" dropped
         self._fresh = False         # set_targets changed a target since the last packets were built
+        self._fresh_gen_seen: dict[int, bool] = {}   # per channel: changed since its packet was built
         self._fresh_sent: dict[int, set[int]] = {}   # targets written mid-cycle, per channel
-        self._overtaken = 0         # bytes of fresh targets put ahead of queued reads this cycle
         self._reads = [jrk.Var.FEEDBACK, jrk.Var.TARGET,
                        jrk.Var.CURRENT if self._cs.current_ma else jrk.Var.CURRENT_LOW_RES,
                        jrk.Var.ERROR_FLAGS_HALTING]
@@ -221,14 +220,15 @@ class JrkBusWorker(SerialWorker):
         return out
 
     def set_targets(self, targets: dict[int, int]) -> None:
-        """New targets (Jrk units) for some channels; those that changed go out at once (within
-        ``WRITE_LEAD`` of the wire, see the module docstring), every one again each cycle."""
+        """New targets (Jrk units) for some channels; those that changed go out in the cycle in
+        progress where the line allows (see the module docstring), every one again each cycle."""
         changed = False
         with self._lock:
             for ch, t in targets.items():
                 st = self.channels.get(ch)
                 if st is not None and st.commanded != int(t):
                     st.commanded = int(t)
+                    self._fresh_gen_seen[ch] = True
                     changed = True
             if changed:
                 self._fresh = True
@@ -357,6 +357,7 @@ class JrkBusWorker(SerialWorker):
                 continue
             if self.commanding and st.commanded is not None:
                 sent_now[ch] = self._next_target(ch, st, now)
+                self._fresh_gen_seen[ch] = False
                 pk.append((ch, 'target', jrk.set_target(sent_now[ch], st.device, crc)))
                 self.stats.commands += 1
         self._off_requested = False
@@ -381,10 +382,10 @@ class JrkBusWorker(SerialWorker):
         st.sent_at = now
         return int(round(t))
 
-    def _flush_fresh(self) -> None:
-        """Write the targets changed since the packets were built, now: at the head of the queue,
-        in place of the same channels' queued targets (ahead of queued reads by at most
-        ``OVERTAKE_BYTES`` per cycle)."""
+    def _flush_fresh(self, max_bytes: int) -> None:
+        """Write a "Set target" for the channels whose target changed since it was last built, now
+        (the queue is empty: the line waits for answers): at least one, then as many as take at
+        most ``max_bytes`` (the answers still to come); the others ride the next cycle's burst."""
         crc = self.config.crc
         with self._lock:
             self._fresh = False
@@ -395,28 +396,35 @@ class JrkBusWorker(SerialWorker):
             for ch, st in self.channels.items():
                 if st.commanded is None or st.off_pending or st.sent is None:
                     continue      # off, or never sent: the cycle starts it (its ramp from the piston)
-                last = int(round(st.sent))
-                if last == st.commanded:
-                    continue      # the target in the queue or on the wire is this one
+                if int(round(st.sent)) == st.commanded:
+                    continue      # the target on the wire is this one
+                packet = jrk.set_target(int(round(st.commanded)), st.device, crc)
+                if pk and sum(len(p[2]) for p in pk) + len(packet) > max_bytes:
+                    break
                 units = self._next_target(ch, st, now)
+                self._fresh_gen_seen[ch] = False
                 self._fresh_sent.setdefault(ch, set()).add(units)
                 pk.append((ch, 'target', jrk.set_target(units, st.device, crc)))
                 self.stats.commands += 1
-        if not pk:
-            return
-        chs = {p[0] for p in pk}
-        rest = [p for p in self._tx if not (p[1] == 'target' and p[0] in chs)]
-        size = sum(len(p[2]) for p in pk)
-        reads = [i for i, p in enumerate(rest) if p[1] == 'read']
-        if reads and self._overtaken + size > OVERTAKE_BYTES:
-            at = reads[-1] + 1        # this cycle's reads have waited enough: after them
-        else:
-            at = 0
-            if reads:
-                self._overtaken += size
-        self._tx = deque(rest[:at] + pk + rest[at:])
-        self.stats.fresh_targets += len(pk)
-        self._pump()
+        if pk:
+            self.stats.fresh_targets += len(pk)
+            self._send(pk)
+
+    def _rebind(self, packet: tuple[int | None, str, bytes]) -> tuple[int | None, str, bytes]:
+        """A queued "Set target" about to be written, with its channel's newest target."""
+        ch, kind, _ = packet
+        if kind != 'target' or not self._fresh_gen_seen.get(ch, True):
+            return packet
+        with self._lock:
+            st = self.channels[ch]
+            self._fresh_gen_seen[ch] = False
+            if not self.commanding or st.commanded is None or st.off_pending or st.sent is None \
+                    or int(round(st.sent)) == st.commanded:
+                return packet
+            units = self._next_target(ch, st, time.monotonic())
+            self._fresh_sent.setdefault(ch, set()).add(units)
+            self.stats.fresh_targets += 1
+            return ch, kind, jrk.set_target(units, st.device, self.config.crc)
 
     def _flush_offs(self) -> None:
         """Write the "Motor off" asked for since this cycle's packets were built, now, ahead of
@@ -450,18 +458,16 @@ class JrkBusWorker(SerialWorker):
             ahead = max(0.0, self._wire_free - time.monotonic())
             if ahead >= WRITE_LEAD:
                 return
-            out = bytearray(self._tx.popleft()[2])
+            out = bytearray(self._rebind(self._tx.popleft())[2])
             while self._tx and ahead + (len(out) + len(self._tx[0][2])) * bt <= WRITE_LEAD:
-                out += self._tx.popleft()[2]
+                out += self._rebind(self._tx.popleft())[2]
             self._write(bytes(out))
 
     def _drain(self) -> None:
-        """Write everything queued (serving a stop and new targets meanwhile)."""
+        """Write everything queued (serving a stop meanwhile)."""
         while self._tx:
             if self._off_requested:
                 self._flush_offs()
-            if self._fresh:
-                self._flush_fresh()
             self._pump()
             if self._tx:
                 time.sleep(0.001)   # the worker thread pacing the line: the wire frees meanwhile
@@ -471,7 +477,6 @@ class JrkBusWorker(SerialWorker):
         sent_now: dict[int, int] = {}
         self._dropped = set()
         self._fresh_sent = {}
-        self._overtaken = 0
         with self._lock:
             buf = self._motion_packets(now, sent_now)
         chans = list(self.channels)
@@ -503,8 +508,6 @@ class JrkBusWorker(SerialWorker):
             self._flush_offs()
         elif rest > 0:
             self._wait(rest)
-        if self._fresh:
-            self._flush_fresh()
 
     def _write(self, data: bytes) -> None:
         self._serial.write(data)
@@ -519,8 +522,8 @@ class JrkBusWorker(SerialWorker):
         while len(data) < n:
             if self._off_requested:   # a stop does not wait for this answer: the TX line is free
                 self._flush_offs()
-            if self._fresh:           # nor does a new target
-                self._flush_fresh()
+            if self._fresh and not self._tx:   # nor does a new target, once the requests are out
+                self._flush_fresh(n - len(data))
             self._pump()
             chunk = self._serial.read(n - len(data))
             if chunk:
@@ -659,8 +662,9 @@ class JrkBusWorker(SerialWorker):
 #: Original jrk "Get current" byte → A. Its scale depends on the unit's current calibration
 #: setting, which is not read over serial: NaN (current unknown) until set for your units.
 LEGACY_CURRENT_A_PER_UNIT = math.nan
-#: The most bytes (as s of wire time) written ahead of the wire: what a stop may wait behind.
-WRITE_LEAD = 0.004
-#: Bytes of new targets that may go ahead of a cycle's queued read requests (two full bursts of
-#: 16 Pololu-protocol "Set target"s): reads wait at most that long for a stream of commands.
-OVERTAKE_BYTES = 128
+#: The most bytes (as s of wire time) written ahead of the wire: what a stop, and a new target,
+#: may wait behind (~17 bytes, four Pololu-protocol packets, at 115200 baud). Measured against the
+#: emulator at 360 commands/s: command -> its first "Set target" on the wire p50 1.35 / p99 3.7 ms
+#: at 1.5 ms, 3.7 / 15.7 ms at 4 ms; the line stays busy (bus cycles 71/s against 61/s).
+WRITE_LEAD = 0.0015
+
