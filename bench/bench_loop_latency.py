@@ -36,6 +36,10 @@ frames for their mid-exposure stamp):
   samples it did not answer because a newer one was already waiting;
 - CPU % of one core per process over the window (utime + stime), and ``uptime``'s 1-minute load.
 
+``bus_only``: the serial write path alone (ROS-free, 8 s): the driver's bus worker on the same
+emulator, all 16 targets changed 360 times a second; ``set_targets`` → the first "Set target" byte
+carrying the new value, the bus cycles and reads it still makes per second.
+
 Matching a packet to a command: the driver's calibration (the installed default, as the driver
 loads it) turns each command into the 16 targets it sends; the driver runs with ``max_rate`` 0
 (no slew limit: with it the targets on the wire ramp and carry no command's value).
@@ -405,6 +409,63 @@ def run_one(mode: str, rate: float, duration: float, log_dir: Path) -> dict:
                     None if skipped0 is None or skipped1 is None else skipped1 - skipped0)
 
 
+def bus_only(rate: float, duration: float, log_dir: Path) -> dict:
+    """The serial write path alone, without ROS: :class:`softarm_drivers.jrk_bus.JrkBusWorker` on
+    the paced emulator, all 16 targets changed ``rate`` times a second (a new value each time);
+    latency = ``set_targets`` → the first "Set target" byte carrying the new value on the wire."""
+    from softarm_drivers.jrk_bus import WRITE_LEAD, BusConfig, JrkBusWorker, PortConfig
+    from softarm_sim.jrk_emulator import JrkEmulator
+    from softarm_sim.rig import NoisyLine
+
+    tap = Tap()
+    with JrkEmulator(range(N_CYL), link=log_dir / 'jrk-bus-only') as emu:
+        line = NoisyLine(emu.bus)
+        line.tap = tap
+        emu.server.device = line
+        w = JrkBusWorker(PortConfig(emu.url, tuple(range(N_CYL)), tuple(range(N_CYL))),
+                         BusConfig(reads_per_cycle=4, response_timeout=0.1))
+        w.open()
+        if not all(w.probe().values()):
+            raise RuntimeError('the emulated Jrks did not answer')
+        w.set_commanding(True)
+        w.set_targets({i: 1000 for i in range(N_CYL)})
+        w.start()
+        try:
+            while w.stats.cycles < 10:
+                time.sleep(0.01)
+            tap.on = True
+            sets = []
+            t0 = time.monotonic()
+            c0, r0 = w.stats.cycles, w.stats.state_reads
+            k = 0
+            while time.monotonic() - t0 < duration:
+                v = 1000 + k % 2000
+                k += 1
+                sets.append((time.monotonic_ns(), v))
+                w.set_targets({i: v for i in range(N_CYL)})
+                time.sleep(max(0.0, t0 + k / rate - time.monotonic()))     # the command rate
+            wall = time.monotonic() - t0
+            cycles, reads = w.stats.cycles - c0, w.stats.state_reads - r0
+            time.sleep(0.2)                                  # the last answers onto the wire
+            tap.on = False
+        finally:
+            w.stop()
+    packets = tap.set_targets(0)
+    times = [p[0] for p in packets]
+    lat = []
+    for ts, v in sets:
+        j = bisect.bisect_left(times, ts)
+        for q in range(j, min(j + 200, len(packets))):
+            if packets[q][2] == v:
+                lat.append(packets[q][0] - ts)
+                break
+    a = np.asarray(lat, float) * 1e-6
+    return {'rate_hz': rate, 'write_lead_ms': WRITE_LEAD * 1e3, 'commands': len(sets), 'answered': int(a.size),
+            'p50_ms': round(float(np.percentile(a, 50)), 3), 'p99_ms': round(float(np.percentile(a, 99)), 3),
+            'max_ms': round(float(a.max()), 3), 'bus_cycles_per_s': round(cycles / wall, 1),
+            'reads_per_s': round(reads / wall, 1), 'load_avg_1min': os.getloadavg()[0]}
+
+
 def _controller_skipped(diag: dict) -> int | None:
     for name, values in diag.items():
         if name.startswith('configuration_controller') and 'states_skipped' in values:
@@ -505,6 +566,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--rates', type=float, nargs='+', default=[120.0, 360.0])
     ap.add_argument('--modes', nargs='+', default=['graph', 'echo'], choices=('graph', 'echo'))
     ap.add_argument('--name', default='loop_latency', help='result name (bench/results/NAME.json)')
+    ap.add_argument('--no-bus', dest='bus', action='store_false',
+                    help='skip the ROS-free measurement of the serial write path (8 s)')
     ap.add_argument('--echo', choices=ECHO_ROLES, help=argparse.SUPPRESS)
     ap.add_argument('--group', help=argparse.SUPPRESS)
     ap.add_argument('--data-port', type=int, help=argparse.SUPPRESS)
@@ -517,6 +580,7 @@ def main(argv: list[str] | None = None) -> int:
     log_dir = Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_loop_latency_{os.getpid()}'
     log_dir.mkdir(parents=True, exist_ok=True)
     uptime = Path('/proc/loadavg').read_text().split()[:3]
+    bus = bus_only(360.0, 8.0, log_dir) if a.bus else None
     runs, rates = [], {}
     for r in a.rates:
         per = {}
@@ -535,7 +599,7 @@ def main(argv: list[str] | None = None) -> int:
                 '(pty, 115200 baud paced); graph = the hardware nodes, one process each; echo = bare rclpy echoes',
         'goal': 'exposure->wire p99 <= 1.5 x echo at 360 Hz; NatNet->arm/state p99 <= 2 ms at 360 Hz',
         'command': 'scripts/run.sh python bench/bench_loop_latency.py ' + ' '.join(sys.argv[1:] if argv is None else argv),
-        'load_avg_at_start': uptime, 'rates': rates})
+        'load_avg_at_start': uptime, 'rates': rates, 'bus_only': bus})
     flat = [{'mode': r['mode'], 'rate_hz': r['rate_hz'], 'frames': r['frames'], 'answered': r['answered'],
              'no_cmd': r['no_command'], 'superseded': r['superseded'], 'ctrl_skip': r['controller_states_skipped'],
              'p50_ms': r['exposure_to_wire_p50_ms'], 'p99_ms': r['exposure_to_wire_p99_ms'],
@@ -550,6 +614,9 @@ def main(argv: list[str] | None = None) -> int:
     print('\nCPU % of one core')
     for mode in a.modes:
         print(table([{'mode': r['mode'], 'rate_hz': r['rate_hz'], **r['cpu_pct']} for r in runs if r['mode'] == mode]))
+    if bus is not None:
+        print('\nserial write path alone (jrk_bus, 360 commands/s, ROS-free)')
+        print(table([bus]))
     for k, v in rates.items():
         if 'p99_ratio_vs_echo' in v:
             print(f'{k} Hz: exposure->wire p99 ratio vs echo {v["p99_ratio_vs_echo"]}')
