@@ -36,6 +36,9 @@ frames for their mid-exposure stamp):
   samples it did not answer because a newer one was already waiting;
 - CPU % of one core per process over the window (utime + stime), and ``uptime``'s 1-minute load.
 
+``controller_callback``: the controller's ``arm/state`` callback, CPU per cycle in this process
+(the least of 15 batches of 300), against the core step alone and an echo callback.
+
 ``bus_only``: the serial write path alone (ROS-free, 8 s): the driver's bus worker on the same
 emulator, all 16 targets changed 360 times a second; ``set_targets`` → the first "Set target" byte
 carrying the new value, the bus cycles and reads it still makes per second.
@@ -466,6 +469,62 @@ def bus_only(rate: float, duration: float, log_dir: Path) -> dict:
             'reads_per_s': round(reads / wall, 1), 'load_avg_1min': os.getloadavg()[0]}
 
 
+def controller_callback(batches: int = 15, size: int = 300) -> dict:
+    """CPU time of ``configuration_controller``'s ``arm/state`` callback per control cycle (a goal
+    running, feed-forward on, both publishes), of the core step alone, and of an echo callback
+    (build and publish a 16-entry ``CylinderCommand``) in the same process: the least thread CPU
+    of ``batches`` batches of ``size`` calls each (the least disturbed by the other work on the
+    machine), µs per call."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from softarm_msgs.msg import ArmState, CylinderCommand
+
+    from softarm_control.configuration_controller import make_node
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = make_node(context=ctx, parameter_overrides=[Parameter('goal_timeout', value=3600.0),
+                                                       Parameter('stale_timeout', value=60.0)])
+    try:
+        def state(i):
+            m = ArmState(curvature=[0.0, 0.05 * np.sin(i), -0.05 * np.cos(i), 0.1 * np.sin(0.3 * i)],
+                         length=[0.1] * 4, valid=True)
+            m.header.stamp = node.get_clock().now().to_msg()
+            return m
+        node._on_state(state(0))
+        node.loop.start(np.array([0.0, 2.0, -2.0, 4.0]), np.array([False, True, True, True]), 0.01, 0.01, 0.05,
+                        node._loop_time(node._now()), node._meas)
+        echo_pub = node.create_publisher(CylinderCommand, 'bench/echo', 10)
+
+        def echo(m):
+            echo_pub.publish(CylinderCommand(header=m.header, position=[0.0] * N_CYL))
+
+        def batch(f, args) -> float:
+            t0 = time.thread_time()
+            for x in args:
+                f(x)
+            return (time.thread_time() - t0) / len(args)
+        cb, core, ech = [], [], []
+        k = np.zeros(4)
+        for b in range(batches):
+            msgs = [state(i) for i in range(size)]
+            c0 = node.cycles
+            cb.append(batch(node._on_state, msgs))
+            if node.cycles - c0 != size:
+                raise RuntimeError(f'{node.cycles - c0} control cycles for {size} states')
+            core.append(batch(lambda i: node.loop.step(1e6 + i / 120.0, k), range(b * size, (b + 1) * size)))
+            ech.append(batch(echo, msgs))
+        out = {'callback_us': round(min(cb) * 1e6, 1), 'callback_median_us': round(float(np.median(cb)) * 1e6, 1),
+               'core_step_us': round(min(core) * 1e6, 1), 'echo_callback_us': round(min(ech) * 1e6, 1),
+               'load_avg_1min': os.getloadavg()[0]}
+        out['callback_over_echo'] = round(out['callback_us'] / out['echo_callback_us'], 2)
+        return out
+    finally:
+        node.destroy_node()
+        ctx.try_shutdown()
+
+
 def _controller_skipped(diag: dict) -> int | None:
     for name, values in diag.items():
         if name.startswith('configuration_controller') and 'states_skipped' in values:
@@ -581,6 +640,7 @@ def main(argv: list[str] | None = None) -> int:
     log_dir.mkdir(parents=True, exist_ok=True)
     uptime = Path('/proc/loadavg').read_text().split()[:3]
     bus = bus_only(360.0, 8.0, log_dir) if a.bus else None
+    callback = controller_callback()
     runs, rates = [], {}
     for r in a.rates:
         per = {}
@@ -599,7 +659,7 @@ def main(argv: list[str] | None = None) -> int:
                 '(pty, 115200 baud paced); graph = the hardware nodes, one process each; echo = bare rclpy echoes',
         'goal': 'exposure->wire p99 <= 1.5 x echo at 360 Hz; NatNet->arm/state p99 <= 2 ms at 360 Hz',
         'command': 'scripts/run.sh python bench/bench_loop_latency.py ' + ' '.join(sys.argv[1:] if argv is None else argv),
-        'load_avg_at_start': uptime, 'rates': rates, 'bus_only': bus})
+        'load_avg_at_start': uptime, 'rates': rates, 'bus_only': bus, 'controller_callback': callback})
     flat = [{'mode': r['mode'], 'rate_hz': r['rate_hz'], 'frames': r['frames'], 'answered': r['answered'],
              'no_cmd': r['no_command'], 'superseded': r['superseded'], 'ctrl_skip': r['controller_states_skipped'],
              'p50_ms': r['exposure_to_wire_p50_ms'], 'p99_ms': r['exposure_to_wire_p99_ms'],
@@ -614,6 +674,8 @@ def main(argv: list[str] | None = None) -> int:
     print('\nCPU % of one core')
     for mode in a.modes:
         print(table([{'mode': r['mode'], 'rate_hz': r['rate_hz'], **r['cpu_pct']} for r in runs if r['mode'] == mode]))
+    print('\ncontroller arm/state callback, CPU per cycle (goal: <= 150 us)')
+    print(table([callback]))
     if bus is not None:
         print('\nserial write path alone (jrk_bus, 360 commands/s, ROS-free)')
         print(table([bus]))
