@@ -29,13 +29,14 @@ Writing: a burst's packets are queued and written as the wire frees, never more 
 ``WRITE_LEAD`` s of bytes ahead of it (a whole cycle's burst would otherwise sit in the OS and USB
 buffers ahead of anything written later); the line stays as busy as before.
 
-New targets do not wait for the next cycle. A "Set target" still queued takes its channel's
-newest target when it is written (late binding: no extra bytes), and while the line waits for the
-controllers' answers with nothing left to write (RX and TX are separate wires),
-:meth:`JrkBusWorker.set_targets` wakes the thread (also out of the read it waits in), which writes
-a "Set target" for every channel whose target changed at once. Read requests are never overtaken;
-the next cycle re-sends every target as before (the keep-alive of the Jrks' serial timeout). A
-batch read-back of a controller may then show either target.
+New targets do not wait for the next cycle: :meth:`JrkBusWorker.set_targets` wakes the thread
+(also out of the read it waits in). A "Set target" still queued takes its channel's newest target
+when it is written (late binding: no extra bytes); a changed channel with no packet queued gets
+one at once, ahead of the queued read requests (at most ``OVERTAKE_BYTES`` per cycle, so reads are
+never starved by a stream of commands) or, while the line waits for the controllers' answers with
+nothing left to write (RX and TX are separate wires), as many as the answers still take. The next
+cycle re-sends every target as before (the keep-alive of the Jrks' serial timeout). A batch
+read-back of a controller may then show either target.
 
 Motors off: :meth:`JrkBusWorker.motors_off` wakes the thread, and its "Motor off" packets go out
 at once, even in the middle of a cycle (between a read request and its answer), ahead of the
@@ -189,6 +190,7 @@ class JrkBusWorker(SerialWorker):
         self._fresh = False         # set_targets changed a target since the last packets were built
         self._fresh_gen_seen: dict[int, bool] = {}   # per channel: changed since its packet was built
         self._fresh_sent: dict[int, set[int]] = {}   # targets written mid-cycle, per channel
+        self._overtaken = 0         # bytes of new targets put ahead of queued packets this cycle
         self._reads = [jrk.Var.FEEDBACK, jrk.Var.TARGET,
                        jrk.Var.CURRENT if self._cs.current_ma else jrk.Var.CURRENT_LOW_RES,
                        jrk.Var.ERROR_FLAGS_HALTING]
@@ -383,10 +385,18 @@ class JrkBusWorker(SerialWorker):
         return int(round(t))
 
     def _flush_fresh(self, max_bytes: int) -> None:
-        """Write a "Set target" for the channels whose target changed since it was last built, now
-        (the queue is empty: the line waits for answers): at least one, then as many as take at
-        most ``max_bytes`` (the answers still to come); the others ride the next cycle's burst."""
+        """Write a "Set target" now for the channels whose target changed and has no packet in the
+        queue (a queued one is late-bound): at least one, then as many as take at most
+        ``max_bytes``; the others ride the next cycle's burst. With the queue empty (the line
+        waits for answers) they are queued; otherwise they go ahead of it, taking from the
+        cycle's ``OVERTAKE_BYTES``, so that queued read requests wait at most that long."""
         crc = self.config.crc
+        overtake = bool(self._tx)
+        if overtake:
+            max_bytes = min(max_bytes, OVERTAKE_BYTES - self._overtaken)
+            if max_bytes <= 0:
+                return            # this cycle's reads have waited enough: the answer wait or the next burst
+        queued = {p[0] for p in self._tx if p[1] == 'target'}
         with self._lock:
             self._fresh = False
             if not self.commanding:
@@ -394,20 +404,27 @@ class JrkBusWorker(SerialWorker):
             now = time.monotonic()
             pk = []
             for ch, st in self.channels.items():
-                if st.commanded is None or st.off_pending or st.sent is None:
-                    continue      # off, or never sent: the cycle starts it (its ramp from the piston)
+                if st.commanded is None or st.off_pending or st.sent is None or ch in queued:
+                    continue      # off, never sent (the cycle starts its ramp), or late-bound
                 if int(round(st.sent)) == st.commanded:
                     continue      # the target on the wire is this one
                 packet = jrk.set_target(int(round(st.commanded)), st.device, crc)
                 if pk and sum(len(p[2]) for p in pk) + len(packet) > max_bytes:
+                    self._fresh = overtake        # the rest in the answer wait, else the next burst
                     break
                 units = self._next_target(ch, st, now)
                 self._fresh_gen_seen[ch] = False
                 self._fresh_sent.setdefault(ch, set()).add(units)
                 pk.append((ch, 'target', jrk.set_target(units, st.device, crc)))
                 self.stats.commands += 1
-        if pk:
-            self.stats.fresh_targets += len(pk)
+        if not pk:
+            return
+        self.stats.fresh_targets += len(pk)
+        if overtake:
+            self._overtaken += sum(len(p[2]) for p in pk)
+            self._tx.extendleft(reversed(pk))
+            self._pump()
+        else:
             self._send(pk)
 
     def _rebind(self, packet: tuple[int | None, str, bytes]) -> tuple[int | None, str, bytes]:
@@ -477,6 +494,7 @@ class JrkBusWorker(SerialWorker):
         sent_now: dict[int, int] = {}
         self._dropped = set()
         self._fresh_sent = {}
+        self._overtaken = 0
         with self._lock:
             buf = self._motion_packets(now, sent_now)
         chans = list(self.channels)
@@ -522,8 +540,8 @@ class JrkBusWorker(SerialWorker):
         while len(data) < n:
             if self._off_requested:   # a stop does not wait for this answer: the TX line is free
                 self._flush_offs()
-            if self._fresh and not self._tx:   # nor does a new target, once the requests are out
-                self._flush_fresh(n - len(data))
+            if self._fresh:           # nor does a new target
+                self._flush_fresh(n - len(data) if not self._tx else OVERTAKE_BYTES)
             self._pump()
             chunk = self._serial.read(n - len(data))
             if chunk:
@@ -667,4 +685,7 @@ LEGACY_CURRENT_A_PER_UNIT = math.nan
 #: emulator at 360 commands/s: command -> its first "Set target" on the wire p50 1.35 / p99 3.7 ms
 #: at 1.5 ms, 3.7 / 15.7 ms at 4 ms; the line stays busy (bus cycles 71/s against 61/s).
 WRITE_LEAD = 0.0015
+#: Bytes of new targets that may go ahead of a cycle's queued packets (read requests): three
+#: Pololu-protocol "Set target"s, so reads wait at most ~2 ms per cycle for a stream of commands.
+OVERTAKE_BYTES = 12
 
