@@ -61,7 +61,6 @@ import os
 import random
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import threading
@@ -250,7 +249,6 @@ def run_one(mode: str, rate: float, duration: float, log_dir: Path) -> dict:
     import yaml
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.context import Context
-    from rclpy.serialization import deserialize_message
     from softarm_msgs.action import ShapeTarget
     from softarm_msgs.msg import ArmState, CylinderCommand, SegmentEndpoints
 
