@@ -100,7 +100,7 @@ from softarm_msgs.msg import ArmState, CylinderCommand, CylinderState, StageStat
 from softarm_ros import diagnostics
 from softarm_ros.actions import ActionServer
 from softarm_ros.executors import events_executor
-from softarm_ros.node import run
+from softarm_ros.node import Throttled, run
 from softarm_ros.params import REQUIRED, declare, param
 from softarm_ros.paths import share_path
 from softarm_ros.safety import StopsSeen
@@ -246,6 +246,7 @@ class ConfigurationController(Node):
         self._meas_stamp_msg = None          # the same stamp as received (exact, for our stamps)
         self.cycles = 0                       # control steps done (diagnostics, benchmarks)
         self.states_skipped = 0               # arm/state not answered: a newer one was waiting
+        self._warn_refused = Throttled(self)    # per refused arm/state: a check, at most one line a second
         self.stamps = StampGate(p.stamp_max_step, p.stamp_max_lead)  # the loop's stamp rule
         self._refused_reported = 0            # stamps refused (not before_clock) at the last diagnostics
         self.goals_refused = 0                # goals aborted at once (invalid, stopped, no state)
@@ -394,10 +395,10 @@ class ConfigurationController(Node):
                 why = self.stamps.judge(m.stamp, now)
                 if why is not None:
                     if why != 'before_clock':
-                        self.get_logger().warning(
+                        self._warn_refused.warn(
                             f'arm/state refused ({why}): stamp {m.stamp:.6f} s, last accepted '
                             f'{last:.6f} s, clock {now:.6f} s; holding ({self.stamps.total_refused} '
-                            'refused so far)', throttle_duration_sec=1.0)
+                            'refused so far)')
                     return
             self._meas = m.curvature
             self._meas_gamma = m.gamma

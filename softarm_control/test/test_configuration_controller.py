@@ -417,3 +417,28 @@ def test_a_backlog_of_states_is_answered_newest_first_and_the_skipped_are_counte
         thread.join(timeout=5.0)
         for node in (ctrl, client_node):
             node.destroy_node()
+
+
+def test_a_stream_of_refused_states_costs_a_check_not_a_log_call_each(rclpy_context):
+    """Each arm/state refused for its stamp went through rclpy's throttled warning, which looks
+    its caller up (``inspect``) even when it suppresses the line: ~0.3 ms of CPU a state. A
+    refused state now costs the stamp rule, a counter and a time check."""
+    ctrl = make_node(context=rclpy_context, parameter_overrides=FAST)
+    try:
+        def state(t_ns):
+            msg = ArmState(curvature=[0.0, 1.0, -1.0, 2.0], valid=True)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 10**9)
+            return msg
+        now = ctrl.get_clock().now().nanoseconds
+        ctrl._on_state(state(now))                  # accepted
+        old = state(now - 10**8)                    # 0.1 s before it: refused, 'backwards'
+        ctrl._on_state(old)                         # the one line a second that is logged
+        n = 1000
+        t0 = time.thread_time()
+        for _ in range(n):
+            ctrl._on_state(old)
+        per_state = (time.thread_time() - t0) / n
+        assert ctrl.stamps.refused['backwards'] == n + 1
+        assert per_state < 60e-6, f'{per_state * 1e6:.0f} us of CPU per refused state'
+    finally:
+        ctrl.destroy_node()

@@ -55,7 +55,7 @@ from softarm_drivers.calibration import DEFAULT_STROKE, Calibration, Calibration
 from softarm_drivers.jrk_bus import BusConfig, JrkBusWorker, PortConfig
 from softarm_ros import diagnostics
 from softarm_ros.lifecycle import ManagedNode
-from softarm_ros.node import log_callback, run
+from softarm_ros.node import Throttled, log_callback, run
 from softarm_ros.params import declare, param, read
 from softarm_ros.paths import share_path
 from softarm_ros.safety import StopLatch, serve_stop
@@ -168,6 +168,8 @@ class JrkDriver(ManagedNode):
         self.counters = {'commands': 0, 'refused_length': 0, 'refused_nan': 0, 'clamped': 0,
                          'ignored_unconfigured': 0, 'ignored_inactive': 0, 'refused_stopped': 0,
                          'timeouts': 0}
+        # per refused command: a time check, at most one line a second per reason
+        self._warn = {k: Throttled(self) for k in ('unconfigured', 'inactive', 'stopped', 'length', 'nan')}
         # from the start, so that a command before configure is counted, not unheard
         self._sub = self.create_subscription(CylinderCommand, 'cylinders/command', self._on_command, 10)
         self.start_autostart()
@@ -303,30 +305,26 @@ class JrkDriver(ManagedNode):
         with self._lock:
             if self.calibration is None or not self._workers:
                 self.counters['ignored_unconfigured'] += 1
-                self.get_logger().warning('cylinders/command ignored: not configured', throttle_duration_sec=1.0)
+                self._warn['unconfigured'].warn('cylinders/command ignored: not configured')
                 return
             if not self._active:
                 self.counters['ignored_inactive'] += 1
-                self.get_logger().warning('cylinders/command ignored: not active', throttle_duration_sec=1.0)
+                self._warn['inactive'].warn('cylinders/command ignored: not active')
                 return
             if not self.latch.admit():
                 self.counters['refused_stopped'] += 1
-                self.get_logger().warning('cylinders/command refused: stopped (latched) until cylinders/enable',
-                                          throttle_duration_sec=1.0)
+                self._warn['stopped'].warn('cylinders/command refused: stopped (latched) until cylinders/enable')
                 return
             x = np.asarray(msg.position, dtype=float)
             if x.shape != (N_CYLINDERS,):
                 self.counters['refused_length'] += 1
-                self.get_logger().warning(
-                    f'cylinders/command refused: {x.size} positions, expected {N_CYLINDERS}',
-                    throttle_duration_sec=1.0)
+                self._warn['length'].warn(f'cylinders/command refused: {x.size} positions, expected {N_CYLINDERS}')
                 return
             ok = np.isfinite(x)
             if not ok.all():
                 self.counters['refused_nan'] += int((~ok).sum())
-                self.get_logger().warning(f'cylinders/command: non-finite entries {np.flatnonzero(~ok).tolist()} '
-                                          'refused (those cylinders keep their targets)',
-                                          throttle_duration_sec=1.0)
+                self._warn['nan'].warn(f'cylinders/command: non-finite entries {np.flatnonzero(~ok).tolist()} '
+                                       'refused (those cylinders keep their targets)')
             xc, clamped = self.calibration.clamp(np.where(ok, x, 0.0))
             self.counters['clamped'] += int((clamped & ok).sum())
             units = self.calibration.to_target(xc)

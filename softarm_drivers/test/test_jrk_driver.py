@@ -450,3 +450,22 @@ def test_cleanup_destroys_every_timer_configure_made(rclpy_context, emulator):
                     pass
     finally:
         h.close()
+
+
+def test_a_stream_of_refused_commands_costs_a_check_not_a_log_call_each(rclpy_context):
+    """Each refused command went through rclpy's throttled warning, which looks its caller up
+    (``inspect``) even when it suppresses the line: ~0.3 ms of CPU a command, more than the
+    driver's real work. A refused command now costs a counter and a time check."""
+    node = make_node(context=rclpy_context)         # not configured: every command is ignored
+    try:
+        msg = CylinderCommand(position=[0.01] * 16)
+        node._on_command(msg)                       # the one line a second that is logged
+        n = 1000
+        t0 = time.thread_time()
+        for _ in range(n):
+            node._on_command(msg)
+        per_command = (time.thread_time() - t0) / n
+        assert node.counters['ignored_unconfigured'] == n + 1
+        assert per_command < 50e-6, f'{per_command * 1e6:.0f} us of CPU per refused command'
+    finally:
+        node.destroy_node()

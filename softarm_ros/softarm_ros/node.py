@@ -1,7 +1,9 @@
-"""The ``main`` of every softarm node (:func:`run`), and the log callback a node hands the ROS-free
-code it drives (:func:`log_callback`)."""
+"""The ``main`` of every softarm node (:func:`run`), the log callback a node hands the ROS-free
+code it drives (:func:`log_callback`), and the throttled warning of a per-message path
+(:class:`Throttled`)."""
 from __future__ import annotations
 
+import time
 from typing import Callable
 
 import rclpy
@@ -13,7 +15,7 @@ from rclpy.node import Node
 
 from softarm_ros.executors import spin_until_shutdown
 
-__all__ = ['run', 'log_callback']
+__all__ = ['run', 'log_callback', 'Throttled']
 
 
 def run(make_node: Callable[[], Node], node_name: str, executor: Callable[[], Executor],
@@ -70,3 +72,28 @@ def log_callback(node: Node) -> Callable[[str, str], None]:
         else:
             logger.info(message)
     return log
+
+
+class Throttled:
+    """A warning logged at most once per ``period`` s (steady clock), for paths that run per
+    message (refused commands, refused states): ``warn(message)`` returns whether it was logged.
+
+    rclpy's own ``throttle_duration_sec`` looks the caller's frame up (``inspect``, file system
+    calls) on every call, also when it then suppresses the message: ~0.3 ms a call here, so a
+    stream of refused input cost a node more than its real work. This checks the time first.
+
+    :param node: whose logger. :param period: s between two warnings.
+    """
+
+    def __init__(self, node: Node, period: float = 1.0) -> None:
+        self._logger = node.get_logger()
+        self._period = float(period)
+        self._next = -float('inf')
+
+    def warn(self, message: str) -> bool:
+        now = time.monotonic()
+        if now < self._next:
+            return False
+        self._next = now + self._period
+        self._logger.warning(message)
+        return True

@@ -17,3 +17,17 @@ def test_log_callback_logs_each_level_at_its_severity(rclpy_context, capfd):
             assert sum(tag in ln and text in ln for ln in lines) == n, lines
     finally:
         node.destroy_node()
+
+
+def test_throttled_logs_once_per_period_and_says_so(rclpy_context):
+    """:class:`Throttled`: the first warning is logged, the ones within the period are not."""
+    from softarm_ros.node import Throttled
+
+    node = rclpy.create_node('throttled_test', context=rclpy_context)
+    try:
+        warn = Throttled(node, period=3600.0)
+        assert warn.warn('first') is True
+        assert [warn.warn('again') for _ in range(100)] == [False] * 100
+        assert Throttled(node, period=0.0).warn('no period') is True
+    finally:
+        node.destroy_node()
