@@ -258,6 +258,7 @@ class ConfigurationController(Node):
         self._control_group = MutuallyExclusiveCallbackGroup()
         self._action_group = ReentrantCallbackGroup()
         self._cmd_pub = self.create_publisher(CylinderCommand, 'cylinders/command', 10)
+        self._cmd_msg, self._ref_msg = CylinderCommand(), ArmState()   # refilled by each control cycle
         self._ref_pub = self.create_publisher(ArmState, 'arm/reference', 10)
         # every sample is queued, and each callback answers only the newest (Algorithm 2: "when a
         # new measurement is available"), counting the others: see _newest_state
@@ -427,8 +428,10 @@ class ConfigurationController(Node):
                 return
             self.cycles += 1
             stamp = self._loop_stamp()
-            self._cmd_pub.publish(cylinder_command_msg(out.positions, stamp))
-            self._ref_pub.publish(reference_msg(out.reference, stamp, self._meas_gamma, self.spec.lengths))
+            # one message per publisher, refilled every cycle (rclpy serializes on publish)
+            self._cmd_pub.publish(cylinder_command_msg(out.positions, stamp, self._cmd_msg))
+            self._ref_pub.publish(reference_msg(out.reference, stamp, self._meas_gamma, self.spec.lengths,
+                                                self._ref_msg))
             if goal is None or goal.handle is None:
                 return
             if now - goal.last_feedback >= 1.0 / self.params.feedback_rate:

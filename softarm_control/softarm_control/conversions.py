@@ -66,9 +66,14 @@ def float64_array(values) -> array.array:
     return array.array('d', np.ascontiguousarray(values, dtype=float).tobytes())
 
 
-def reference_msg(kappa: np.ndarray, stamp: Time, gamma: float = 0.0, lengths=None) -> ArmState:
-    """``arm/reference``: κ_target along the trajectory (frame ``arm_base``)."""
-    msg = ArmState()
+def reference_msg(kappa: np.ndarray, stamp: Time, gamma: float = 0.0, lengths=None,
+                  out: ArmState | None = None) -> ArmState:
+    """``arm/reference``: κ_target along the trajectory (frame ``arm_base``).
+
+    :param out: a message to fill instead of a new one (a publisher's, reused every cycle:
+        rclpy serializes on ``publish``).
+    """
+    msg = ArmState() if out is None else out
     msg.header.stamp = stamp
     msg.header.frame_id = 'arm_base'
     msg.gamma = float(gamma)
@@ -79,9 +84,12 @@ def reference_msg(kappa: np.ndarray, stamp: Time, gamma: float = 0.0, lengths=No
     return msg
 
 
-def cylinder_command_msg(positions: np.ndarray, stamp: Time) -> CylinderCommand:
-    """``cylinders/command``: piston displacement per cylinder from fully retracted, m."""
-    msg = CylinderCommand()
+def cylinder_command_msg(positions: np.ndarray, stamp: Time, out: CylinderCommand | None = None) -> CylinderCommand:
+    """``cylinders/command``: piston displacement per cylinder from fully retracted, m.
+
+    :param out: a message to fill instead of a new one (see :func:`reference_msg`).
+    """
+    msg = CylinderCommand() if out is None else out
     msg.header.stamp = stamp
     msg.position = float64_array(positions)
     return msg
