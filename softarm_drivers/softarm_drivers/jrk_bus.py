@@ -29,6 +29,15 @@ Writing: a burst's packets are queued and written as the wire frees, never more 
 ``WRITE_LEAD`` s of bytes ahead of it (a whole cycle's burst would otherwise sit in the OS and USB
 buffers ahead of anything written later); the line stays as busy as before.
 
+New targets do not wait for the next cycle: :meth:`JrkBusWorker.set_targets` wakes the thread
+(also out of the read it waits in). A "Set target" still queued takes its channel's newest target
+when it is written (late binding: no extra bytes); a changed channel with no packet queued gets
+one at once, ahead of the queued read requests (at most ``OVERTAKE_BYTES`` per cycle, so reads are
+never starved by a stream of commands) or, while the line waits for the controllers' answers with
+nothing left to write (RX and TX are separate wires), as many as the answers still take. The next
+cycle re-sends every target as before (the keep-alive of the Jrks' serial timeout). A batch
+read-back of a controller may then show either target.
+
 Motors off: :meth:`JrkBusWorker.motors_off` wakes the thread, and its "Motor off" packets go out
 at once, even in the middle of a cycle (between a read request and its answer), ahead of the
 packets still queued; a queued "Set target" of a controller turned off is dropped. When every
@@ -111,6 +120,7 @@ class ChannelState:
     device: int | None
     commanded: int | None = None        #: the target asked for; None = motor off
     sent: float | None = None           #: rate-limited target last sent
+    sent_at: float | None = None        #: monotonic s when ``sent`` was computed (the rate limit's dt)
     off_pending: bool = False
     feedback: int | None = None
     target_read: int | None = None
@@ -139,6 +149,7 @@ class BusStats:
     state_reads: int = 0
     batch_fallbacks: int = 0
     off_flushes: int = 0            #: "Motor off" packets written in the middle of a cycle
+    fresh_targets: int = 0          #: "Set target" packets rebuilt or written mid-cycle for a new command
     t_start: float = field(default_factory=time.monotonic)
 
 
@@ -173,10 +184,13 @@ class JrkBusWorker(SerialWorker):
         self._rr = 0
         self.commanding = False
         self._off_requested = False
-        self._last_cycle = None
         self._wire_free = 0.0       # monotonic time the bytes written so far are off the wire
         self._tx: deque[tuple[int | None, str, bytes]] = deque()   # (channel, kind, packet) to write
         self._dropped: set[int] = set()   # channels whose queued target a "Motor off" dropped
+        self._fresh = False         # set_targets changed a target since the last packets were built
+        self._fresh_gen_seen: dict[int, bool] = {}   # per channel: changed since its packet was built
+        self._fresh_sent: dict[int, set[int]] = {}   # targets written mid-cycle, per channel
+        self._overtaken = 0         # bytes of new targets put ahead of queued packets this cycle
         self._reads = [jrk.Var.FEEDBACK, jrk.Var.TARGET,
                        jrk.Var.CURRENT if self._cs.current_ma else jrk.Var.CURRENT_LOW_RES,
                        jrk.Var.ERROR_FLAGS_HALTING]
@@ -208,11 +222,27 @@ class JrkBusWorker(SerialWorker):
         return out
 
     def set_targets(self, targets: dict[int, int]) -> None:
-        """New targets (Jrk units) for some channels; sent from the next cycle."""
+        """New targets (Jrk units) for some channels; those that changed go out in the cycle in
+        progress where the line allows (see the module docstring), every one again each cycle."""
+        changed = False
         with self._lock:
             for ch, t in targets.items():
-                if ch in self.channels:
-                    self.channels[ch].commanded = int(t)
+                st = self.channels.get(ch)
+                if st is not None and st.commanded != int(t):
+                    st.commanded = int(t)
+                    self._fresh_gen_seen[ch] = True
+                    changed = True
+            if changed:
+                self._fresh = True
+        if changed:
+            self.wake()
+            s = self._serial
+            cancel = getattr(s, 'cancel_read', None)
+            if cancel is not None:     # out of a read the thread waits in (posix ports)
+                try:
+                    cancel()
+                except (OSError, ValueError, serial.SerialException):
+                    pass
 
     def motors_off(self, channels=None) -> None:
         """Turn motors off (all by default): "Motor off" goes out now, within the current cycle."""
@@ -315,9 +345,9 @@ class JrkBusWorker(SerialWorker):
             offs.insert(0, (None, 'off', jrk.motor_off(None, crc)))
         return offs
 
-    def _motion_packets(self, dt: float, sent_now: dict[int, int]) -> list[tuple[int | None, str, bytes]]:
+    def _motion_packets(self, now: float, sent_now: dict[int, int]) -> list[tuple[int | None, str, bytes]]:
         """This cycle's "Motor off" / "Set target" / RAM settings packets (call with the lock held)."""
-        crc, rates, fb_map = self.config.crc, self.config.max_rate_units, self.config.feedback_to_target
+        crc = self.config.crc
         pk = self._off_packets()
         for ch, st in self.channels.items():
             if st.settings_pending:
@@ -328,19 +358,90 @@ class JrkBusWorker(SerialWorker):
             if any(c == ch and kind == 'off' for c, kind, _ in pk):
                 continue
             if self.commanding and st.commanded is not None:
-                t = float(st.commanded)
-                if rates is not None and st.sent is None and st.feedback is not None:
-                    gain, offset = fb_map[ch] if fb_map is not None else (1.0, 0.0)
-                    st.sent = gain * st.feedback + offset      # ramp from where the piston is
-                if rates is not None and st.sent is not None and rates[ch] > 0:
-                    step = rates[ch] * dt
-                    t = st.sent + max(-step, min(step, t - st.sent))
-                st.sent = t
-                sent_now[ch] = int(round(t))
+                sent_now[ch] = self._next_target(ch, st, now)
+                self._fresh_gen_seen[ch] = False
                 pk.append((ch, 'target', jrk.set_target(sent_now[ch], st.device, crc)))
                 self.stats.commands += 1
         self._off_requested = False
+        self._fresh = False
         return pk
+
+    def _next_target(self, ch: int, st: ChannelState, now: float) -> int:
+        """The target to send ``ch`` at monotonic time ``now`` (s): its command, moved at most
+        ``max_rate_units`` times the time since the last one was sent (lock held); Jrk units."""
+        rates, fb_map = self.config.max_rate_units, self.config.feedback_to_target
+        t = float(st.commanded)
+        dt = 0.0
+        if rates is not None and st.sent is None and st.feedback is not None:
+            gain, offset = fb_map[ch] if fb_map is not None else (1.0, 0.0)
+            st.sent = gain * st.feedback + offset      # ramp from where the piston is
+        elif st.sent_at is not None:
+            dt = max(0.0, now - st.sent_at)
+        if rates is not None and st.sent is not None and rates[ch] > 0:
+            step = rates[ch] * dt
+            t = st.sent + max(-step, min(step, t - st.sent))
+        st.sent = t
+        st.sent_at = now
+        return int(round(t))
+
+    def _flush_fresh(self, max_bytes: int) -> None:
+        """Write a "Set target" now for the channels whose target changed and has no packet in the
+        queue (a queued one is late-bound): at least one, then as many as take at most
+        ``max_bytes``; the others ride the next cycle's burst. With the queue empty (the line
+        waits for answers) they are queued; otherwise they go ahead of it, taking from the
+        cycle's ``OVERTAKE_BYTES``, so that queued read requests wait at most that long."""
+        crc = self.config.crc
+        overtake = bool(self._tx)
+        if overtake:
+            max_bytes = min(max_bytes, OVERTAKE_BYTES - self._overtaken)
+            if max_bytes <= 0:
+                return            # this cycle's reads have waited enough: the answer wait or the next burst
+        queued = {p[0] for p in self._tx if p[1] == 'target'}
+        with self._lock:
+            self._fresh = False
+            if not self.commanding:
+                return
+            now = time.monotonic()
+            pk = []
+            for ch, st in self.channels.items():
+                if st.commanded is None or st.off_pending or st.sent is None or ch in queued:
+                    continue      # off, never sent (the cycle starts its ramp), or late-bound
+                if int(round(st.sent)) == st.commanded:
+                    continue      # the target on the wire is this one
+                packet = jrk.set_target(int(round(st.commanded)), st.device, crc)
+                if pk and sum(len(p[2]) for p in pk) + len(packet) > max_bytes:
+                    self._fresh = overtake        # the rest in the answer wait, else the next burst
+                    break
+                units = self._next_target(ch, st, now)
+                self._fresh_gen_seen[ch] = False
+                self._fresh_sent.setdefault(ch, set()).add(units)
+                pk.append((ch, 'target', jrk.set_target(units, st.device, crc)))
+                self.stats.commands += 1
+        if not pk:
+            return
+        self.stats.fresh_targets += len(pk)
+        if overtake:
+            self._overtaken += sum(len(p[2]) for p in pk)
+            self._tx.extendleft(reversed(pk))
+            self._pump()
+        else:
+            self._send(pk)
+
+    def _rebind(self, packet: tuple[int | None, str, bytes]) -> tuple[int | None, str, bytes]:
+        """A queued "Set target" about to be written, with its channel's newest target."""
+        ch, kind, _ = packet
+        if kind != 'target' or not self._fresh_gen_seen.get(ch, True):
+            return packet
+        with self._lock:
+            st = self.channels[ch]
+            self._fresh_gen_seen[ch] = False
+            if not self.commanding or st.commanded is None or st.off_pending or st.sent is None \
+                    or int(round(st.sent)) == st.commanded:
+                return packet
+            units = self._next_target(ch, st, time.monotonic())
+            self._fresh_sent.setdefault(ch, set()).add(units)
+            self.stats.fresh_targets += 1
+            return ch, kind, jrk.set_target(units, st.device, self.config.crc)
 
     def _flush_offs(self) -> None:
         """Write the "Motor off" asked for since this cycle's packets were built, now, ahead of
@@ -374,9 +475,9 @@ class JrkBusWorker(SerialWorker):
             ahead = max(0.0, self._wire_free - time.monotonic())
             if ahead >= WRITE_LEAD:
                 return
-            out = bytearray(self._tx.popleft()[2])
+            out = bytearray(self._rebind(self._tx.popleft())[2])
             while self._tx and ahead + (len(out) + len(self._tx[0][2])) * bt <= WRITE_LEAD:
-                out += self._tx.popleft()[2]
+                out += self._rebind(self._tx.popleft())[2]
             self._write(bytes(out))
 
     def _drain(self) -> None:
@@ -390,12 +491,12 @@ class JrkBusWorker(SerialWorker):
 
     def _cycle(self) -> None:
         now = time.monotonic()
-        dt = 0.0 if self._last_cycle is None else now - self._last_cycle
-        self._last_cycle = now
         sent_now: dict[int, int] = {}
         self._dropped = set()
+        self._fresh_sent = {}
+        self._overtaken = 0
         with self._lock:
-            buf = self._motion_packets(dt, sent_now)
+            buf = self._motion_packets(now, sent_now)
         chans = list(self.channels)
         k = min(self.config.reads_per_cycle, len(chans))
         chosen = [chans[(self._rr + i) % len(chans)] for i in range(k)]
@@ -439,6 +540,8 @@ class JrkBusWorker(SerialWorker):
         while len(data) < n:
             if self._off_requested:   # a stop does not wait for this answer: the TX line is free
                 self._flush_offs()
+            if self._fresh:           # nor does a new target
+                self._flush_fresh(n - len(data) if not self._tx else OVERTAKE_BYTES)
             self._pump()
             chunk = self._serial.read(n - len(data))
             if chunk:
@@ -521,7 +624,8 @@ class JrkBusWorker(SerialWorker):
                 vals = self._decode(reads, data[i:i + m])
                 i += m
                 if vals is None or (ch in sent_now and ch not in self._dropped
-                                    and vals[jrk.Var.TARGET] != sent_now[ch]):
+                                    and vals[jrk.Var.TARGET] != sent_now[ch]
+                                    and vals[jrk.Var.TARGET] not in self._fresh_sent.get(ch, ())):
                     break
                 decoded.append((ch, vals))
         if len(decoded) == len(plan):
@@ -576,5 +680,12 @@ class JrkBusWorker(SerialWorker):
 #: Original jrk "Get current" byte → A. Its scale depends on the unit's current calibration
 #: setting, which is not read over serial: NaN (current unknown) until set for your units.
 LEGACY_CURRENT_A_PER_UNIT = math.nan
-#: The most bytes (as s of wire time) written ahead of the wire: what a stop may wait behind.
-WRITE_LEAD = 0.004
+#: The most bytes (as s of wire time) written ahead of the wire: what a stop, and a new target,
+#: may wait behind (~17 bytes, four Pololu-protocol packets, at 115200 baud). Measured against the
+#: emulator at 360 commands/s: command -> its first "Set target" on the wire p50 1.35 / p99 3.7 ms
+#: at 1.5 ms, 3.7 / 15.7 ms at 4 ms; the line stays busy (bus cycles 71/s against 61/s).
+WRITE_LEAD = 0.0015
+#: Bytes of new targets that may go ahead of a cycle's queued packets (read requests): three
+#: Pololu-protocol "Set target"s, so reads wait at most ~2 ms per cycle for a stream of commands.
+OVERTAKE_BYTES = 12
+
