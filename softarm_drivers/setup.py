@@ -18,12 +18,13 @@ setup(
     zip_safe=True,
     maintainer='softarm engineers',
     maintainer_email='softarm@softarm.example.org',
-    description='softarm hardware drivers: 16 Pololu Jrk linear-actuator controllers and the Pololu Tic rotary stage.',
+    description='softarm hardware drivers: 16 Pololu Jrk linear-actuator controllers and the Pololu Tic rotary and linear stages.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'jrk_driver = softarm_drivers.jrk_driver:main',
-            'rotary_stage = softarm_drivers.rotary_stage:main'
+            'rotary_stage = softarm_drivers.rotary_stage:main',
+            'linear_stage = softarm_drivers.linear_stage:main',
         ],
     },
 )

@@ -1,4 +1,4 @@
-"""The serial side of ``rotary_stage``: a thread that talks to one Pololu Tic.
+"""The serial side of the Tic stages (``rotary_stage``, ``linear_stage``): a thread that talks to one Pololu Tic.
 
 ROS-free. Each poll (``poll_period``) it writes the queued commands, then reads the status block
 (offset 0x00, 8 bytes: operation state, misc flags, error status, errors occurred), the motion

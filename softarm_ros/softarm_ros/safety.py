@@ -103,35 +103,40 @@ class StopsSeen:
 
 
 def serve_stop(node, prefix: str, latch: StopLatch, on_stop: Callable[[], tuple[bool, str]],
-               can_enable: Callable[[], tuple[bool, str]] | None = None, callback_group=None):
+               can_enable: Callable[[], tuple[bool, str]] | None = None, callback_group=None,
+               stop_name: str | None = None, enable_name: str | None = None):
     """Create the ``PREFIX/stop`` and ``PREFIX/enable`` services of ``node``.
 
     :param on_stop: turns the motors off now; returns ``(success, message)``. Called after the
         latch is set, so no command slips in between.
     :param can_enable: ``(ok, why not)``: e.g. refuse while the node is not active.
+    :param stop_name: the stop service's name instead of ``PREFIX/stop`` (e.g. ``stage/linear_stop``).
+    :param enable_name: the enable service's name instead of ``PREFIX/enable``.
     :return: the two services (destroy them with ``node.destroy_service``).
     """
     log = node.get_logger()
+    stop_name = stop_name or f'{prefix}/stop'
+    enable_name = enable_name or f'{prefix}/enable'
 
     def stop(request, response):
-        latch.stop(f'{prefix}/stop')
+        latch.stop(stop_name)
         response.success, response.message = on_stop()
-        response.message += '; latched until ' + prefix + '/enable'
-        log.warning(f'{prefix}/stop: {response.message}')
+        response.message += '; latched until ' + enable_name
+        log.warning(f'{stop_name}: {response.message}')
         return response
 
     def enable(request, response):
         ok, why = can_enable() if can_enable is not None else (True, '')
         if not ok:
             response.success, response.message = False, f'not enabled: {why}'
-            log.warning(f'{prefix}/enable refused: {why}')
+            log.warning(f'{enable_name} refused: {why}')
             return response
         was = latch.enable()
         response.success = True
         response.message = ('stop lifted: motors stay off until the next command' if was
                             else 'was not stopped')
-        log.info(f'{prefix}/enable: {response.message}')
+        log.info(f'{enable_name}: {response.message}')
         return response
 
-    return (node.create_service(Trigger, f'{prefix}/stop', stop, callback_group=callback_group),
-            node.create_service(Trigger, f'{prefix}/enable', enable, callback_group=callback_group))
+    return (node.create_service(Trigger, stop_name, stop, callback_group=callback_group),
+            node.create_service(Trigger, enable_name, enable, callback_group=callback_group))
