@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CylinderState.msg"
   "msg/StageState.msg"
   "msg/LinearStageState.msg"
+  "msg/PipeTruth.msg"
   "action/ShapeTarget.action"
   "action/MoveToPoint.action"
   "action/RotateStage.action"

@@ -194,13 +194,15 @@ def default_config_path() -> Path:
 
 @dataclass(frozen=True)
 class NodeEntry:
-    """One executable of the graph: ``package/executable``, the module behind it, and the
-    command-line arguments a non-ROS entry (a serial emulator) gets."""
+    """One executable of the graph: ``package/executable``, the module behind it, the
+    command-line arguments a non-ROS entry (a serial emulator) gets, and whether the graph runs
+    on without it (``optional``: hardware that may not be plugged in, e.g. the linear stage)."""
 
     package: str
     executable: str
     module: str
     args: tuple[str, ...] = ()
+    optional: bool = False
 
     @property
     def spec(self) -> str:
@@ -214,15 +216,23 @@ class NodeEntry:
 
 
 def resolve_entry(spec: str | dict, run_dir: Path | None = None) -> NodeEntry:
-    """``PACKAGE/EXECUTABLE`` (or ``{node: PACKAGE/EXECUTABLE, args: [...]}``) → its console-script
-    module, as installed. ``{run_dir}`` in an argument becomes the graph's run directory.
+    """``PACKAGE/EXECUTABLE`` (or ``{node: PACKAGE/EXECUTABLE, args: [...], optional: true}``) → its
+    console-script module, as installed. ``{run_dir}`` in an argument becomes the graph's run
+    directory.
 
     :raises BringupError: malformed spec or an executable no package provides.
     """
     args: tuple[str, ...] = ()
+    optional = False
     if isinstance(spec, dict):
         if 'node' not in spec:
             raise BringupError(f'node entry {spec!r}: needs "node: PACKAGE/EXECUTABLE"')
+        unknown = set(spec) - {'node', 'args', 'optional'}
+        if unknown:
+            raise BringupError(f'node entry {spec!r}: unknown key {sorted(unknown)[0]!r} (node, args, optional)')
+        if not isinstance(spec.get('optional', False), bool):
+            raise BringupError(f'node entry {spec!r}: optional must be true or false')
+        optional = spec.get('optional', False)
         args = tuple(_substitute(str(a), run_dir) for a in spec.get('args') or [])
         spec = str(spec['node'])
     try:
@@ -232,7 +242,7 @@ def resolve_entry(spec: str | dict, run_dir: Path | None = None) -> NodeEntry:
     for ep in entry_points(group='console_scripts', name=executable):
         module = ep.value.split(':')[0]
         if module.split('.')[0] == package:
-            return NodeEntry(package, executable, module, args)
+            return NodeEntry(package, executable, module, args, optional)
     raise BringupError(f'node {spec!r}: package {package!r} has no executable {executable!r}')
 
 
@@ -330,6 +340,7 @@ class ProcessGraph:
     config: GraphConfig
     log_dir: Path
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    _entries: dict[str, NodeEntry] = field(default_factory=dict)
 
     def start(self, env: dict[str, str] | None = None) -> 'ProcessGraph':
         from ament_index_python.packages import get_package_prefix
@@ -340,31 +351,42 @@ class ProcessGraph:
             cmd = [str(exe), *entry.args]
             if entry.is_composable():
                 cmd += ['--ros-args', '--params-file', str(params_file)]
-            log = open(self.log_dir / f'{entry.executable}.log', 'wb')
-            self.procs[entry.spec] = subprocess.Popen(
+            key = self._key(entry)
+            log = open(self.log_dir / f'{key.split("/")[-1]}.log', 'wb')
+            self.procs[key] = subprocess.Popen(
                 cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
                 env={**os.environ, 'PYTHONUNBUFFERED': '1', **(env or {})})
+            self._entries[key] = entry
             log.close()
-            _log(f'started {entry.spec} (pid {self.procs[entry.spec].pid})')
+            _log(f'started {key} (pid {self.procs[key].pid})')
             try:
-                self._wait_for_link(entry)
+                self._wait_for_link(entry, key)
             except BringupError:
                 self.stop()   # nothing started so far outlives the failed start
                 raise
         return self
 
-    def _wait_for_link(self, entry: NodeEntry, timeout: float = 15.0) -> None:
+    def _key(self, entry: NodeEntry) -> str:
+        """``PACKAGE/EXECUTABLE``, with ``-2``, ``-3``, ... for a second, third process of the same
+        executable (two Tic emulators): the name of its process and of its log."""
+        key, n = entry.spec, 1
+        while key in self.procs:
+            n += 1
+            key = f'{entry.spec}-{n}'
+        return key
+
+    def _wait_for_link(self, entry: NodeEntry, key: str, timeout: float = 15.0) -> None:
         """An emulator started with ``--link PATH`` serves its port there: wait for it before the
         driver that opens it starts (a driver that finds no port at configure would fail)."""
         if '--link' not in entry.args:
             return
         link = Path(entry.args[entry.args.index('--link') + 1])
-        proc = self.procs[entry.spec]
+        proc = self.procs[key]
         deadline = time.monotonic() + timeout
         while not link.exists():
             if proc.poll() is not None or time.monotonic() > deadline:
-                text = (self.log_dir / f'{entry.executable}.log').read_text(errors='replace')[-2000:]
-                raise BringupError(f'{entry.spec} did not serve {link} (exit {proc.poll()}):\n{text}')
+                text = (self.log_dir / f'{key.split("/")[-1]}.log').read_text(errors='replace')[-2000:]
+                raise BringupError(f'{key} did not serve {link} (exit {proc.poll()}):\n{text}')
             time.sleep(0.05)
 
     def log_tail(self, spec: str, lines: int = 5) -> str:
@@ -374,6 +396,11 @@ class ProcessGraph:
             return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
         except OSError as exc:
             return f'(no log: {exc})'
+
+    def is_optional(self, spec: str) -> bool:
+        """Whether the entry ``spec`` (``PACKAGE/EXECUTABLE``) is optional: the graph runs on without it."""
+        entry = self._entries.get(spec)
+        return entry is not None and entry.optional
 
     def poll(self) -> dict[str, int]:
         """Exit codes of the processes that have ended."""
@@ -475,6 +502,8 @@ def run_composed(cfg: GraphConfig, log_dir: Path, stop_event: threading.Event) -
                signal_handler_options=SignalHandlerOptions.NO)
     executor = MultiThreadedExecutor(context=context)
     made = []
+    optional_names: set[str] = set()    # nodes of optional entries: the graph runs on without them
+    skipped: set[str] = set()           # optional nodes that did not start (said once)
     status = 0
     try:
         for entry in composable:
@@ -482,6 +511,8 @@ def run_composed(cfg: GraphConfig, log_dir: Path, stop_event: threading.Event) -
                                           cli_args=['--ros-args', '--params-file', str(params_file)])
             executor.add_node(node)
             made.append(node)
+            if entry.optional:
+                optional_names.add(node.get_name())
             _log(f'composed {entry.spec} as node {node.get_fully_qualified_name()}')
         spin = threading.Thread(target=_spin_quietly, args=(executor, ExternalShutdownException), daemon=True)
         spin.start()
@@ -493,6 +524,11 @@ def run_composed(cfg: GraphConfig, log_dir: Path, stop_event: threading.Event) -
             # a node whose autostart failed serves nothing (a driver without its stop service):
             # end the graph, as its own process would have ended
             failed = [(n.get_name(), n.startup_error) for n in made if getattr(n, 'startup_error', None)]
+            for name, why in failed:
+                if name in optional_names and name not in skipped:
+                    _log(f'WARNING: optional {name} did not start, running without it: {why}')
+                    skipped.add(name)
+            failed = [f for f in failed if f[0] not in optional_names]
             if failed:
                 for name, why in failed:
                     _log(f'ERROR: {name} did not start: {why}')
@@ -564,8 +600,13 @@ def main(args: list[str] | None = None) -> int:
             return 1
         _log(f'node output in {log_dir}')
         status = 0
+        skipped: set[str] = set()
         while not stop.wait(0.2):
             ended = graph.poll()
+            for spec in [e for e in ended if graph.is_optional(e) and e not in skipped]:
+                _log(f'WARNING: optional {spec} ended ({ended[spec]}), running without it:\n{graph.log_tail(spec)}')
+                skipped.add(spec)
+            ended = {k: v for k, v in ended.items() if not graph.is_optional(k)}
             if ended:
                 _log(f'ERROR: ended unexpectedly: {ended}; shutting down')
                 for spec in ended:   # why, without making the user open the log directory

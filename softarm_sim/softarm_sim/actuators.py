@@ -15,6 +15,7 @@ by the ``actuators`` parameter, a key of :data:`BACKENDS`; a new back-end is a s
         def configure(self, node, sim, scene, qos) -> list: ...   # entities the node destroys
         def activate(self) -> None: ...
         def publish_state(self, stamp) -> None: ...               # stamp: builtin_interfaces/Time
+        def after_step(self) -> None: ...                         # after every physics step
         def make_safe(self) -> None: ...                          # every motor it owns off
         def deactivate(self) -> None: ...
         def release(self) -> None: ...                            # before the node's entities go
@@ -79,6 +80,9 @@ class ActuatorBackend:
 
     def activate(self) -> None:
         self.active = True
+
+    def after_step(self) -> None:
+        """Called after every physics step of the simulator (e.g. to step a scene model of its own)."""
 
     def publish_state(self, stamp) -> None:
         """The actuators' state, stamped ``stamp`` (``builtin_interfaces/Time``)."""

@@ -66,6 +66,12 @@ default ``hanging``), ``real_time_factor`` (< 0 = the scene's), ``seed`` (< 0 = 
 ``frame_id`` (``arm_base``), ``autostart`` (default true: configure + activate at start),
 ``actuators`` (``internal`` or ``external``, below).
 
+The pipe scene (a scene with ``pipe``, e.g. ``scene:=pipe``) takes the back-end of
+:mod:`softarm_sim.pipe_actuators` (``actuators`` must be ``internal``): the internal one plus the
+linear stage (``stage/translate``, ``stage/linear_state``, ``stage/linear_stop`` /
+``stage/linear_enable``), the passive arm in the pipe, the load cell ``stage/force`` and the
+ground truth ``sim/pipe_truth``, stepped after every physics step.
+
 External actuators (``actuators: external``, the ``emulated`` bringup mode)
 ---------------------------------------------------------------------------
 The real ``jrk_driver`` and ``rotary_stage`` run against the serial emulators, which move the
@@ -109,6 +115,13 @@ from softarm_sim.models.simulator import Simulator
 from softarm_sim.pacing import Pacer, StampEpoch, resolve_real_time_factor
 
 NODE_NAME = 'sim_hardware'
+
+
+def _backend_class(kind: str) -> type[ActuatorBackend]:
+    if kind == 'pipe':
+        from softarm_sim.pipe_actuators import PipeActuators   # the pipe scene's, with its stages
+        return PipeActuators
+    return BACKENDS[kind]
 
 __all__ = ['SimHardware', 'SimHardwareConfig', 'make_node', 'main', 'NODE_NAME']
 
@@ -174,7 +187,12 @@ class SimHardware(ManagedNode):
         self.scene = scene
         self.sim = Simulator(scene, compile='background')
         kind = self.config.actuators
-        backend = self._backends.setdefault(kind, BACKENDS[kind]())
+        if scene.pipe is not None:      # the pipe scene simulates its stages and load cell itself
+            if kind != 'internal':
+                return self.configure_failed(f'scene {scene.name!r} has a pipe: it needs actuators internal, '
+                                             f'got {kind!r}')
+            kind = 'pipe'
+        backend = self._backends.setdefault(kind, _backend_class(kind)())
         self._backend = backend
         rtf, ignored = resolve_real_time_factor(self.config.real_time_factor, scene.time.real_time_factor,
                                                 backend.wall_clock)
@@ -194,8 +212,11 @@ class SimHardware(ManagedNode):
         self._pub_mocap = self.create_lifecycle_publisher(SegmentEndpoints, 'mocap/endpoints',
                                                           qos_profile_sensor_data)
         self._pub_diag = self.create_lifecycle_publisher(DiagnosticArray, '/diagnostics', reliable)
-        self._entities = [self._pub_clock, self._pub_mocap, self._pub_diag,
-                          *backend.configure(self, self.sim, scene, reliable)]
+        try:
+            made = backend.configure(self, self.sim, scene, reliable)
+        except ValueError as exc:
+            return self.configure_failed(f'refusing scene {self.config.scene!r}: {exc}')
+        self._entities = [self._pub_clock, self._pub_mocap, self._pub_diag, *made]
         self._ls = LockstepChain(self.config.lockstep_timeout)
         if self._lockstep:
             self._entities += [
@@ -278,6 +299,7 @@ class SimHardware(ManagedNode):
         t0 = time.perf_counter()
         for _ in range(n):
             frames = sim.step(1)
+            backend.after_step()
             for f in frames:
                 self._publish_clock()
                 self._publish_frame(f)

@@ -24,6 +24,13 @@ Layout (every key optional except ``name``; defaults in the dataclasses below)::
     initial: {cylinders: 0.0}    # scalar or one per cylinder, m from fully retracted
     objects:
       - {type: sphere, center: [0.1, 0.0, 0.38], radius: 0.02}
+    pipe:                        # the pipe scene (softarm_sim.models.pipe); absent = no pipe
+      inside_diameter: 0.05      # m
+      entry_depth: 0.54          # the mouth on the stage axis, m below arm_base at stage position 0
+      segments: [{curvature: 15.2, length: 0.103, plane: 0.0}]   # 1/m, m, rad (optional start: [x, y, z])
+    rod: {friction: 0.3}         # softarm_sim.models.pipe.RodParams (the passive arm in the pipe)
+    linear_stage: {max_speed: 0.02, max_acceleration: 0.1, initial_position: 0.0, min_position: 0.0,
+                   max_position: 0.45}   # m, m/s, m/s^2: stage/translate goals outside are refused
 
 ``pneumatics.mode``: ``static`` | ``dynamic``; ``mechanics.mode``: ``kinematic`` (no gravity,
 no dynamics; forces ``gravity: 0``) | ``quasi_static`` | ``dynamic``.
@@ -43,7 +50,7 @@ from softarm_ros.paths import search_path
 
 __all__ = ['SceneError', 'Scene', 'load_scene', 'scene_names', 'scene_path', 'TimeConfig',
            'CylinderConfig', 'PneumaticConfig', 'ActuationConfig', 'MechanicsConfig',
-           'StageConfig', 'MocapConfig', 'InitialConfig', 'ObjectConfig']
+           'StageConfig', 'LinearStageConfig', 'MocapConfig', 'InitialConfig', 'ObjectConfig']
 
 
 class SceneError(ValueError):
@@ -105,6 +112,15 @@ class StageConfig:
 
 
 @dataclass(frozen=True)
+class LinearStageConfig:
+    max_speed: float = 0.02
+    max_acceleration: float = 0.1
+    initial_position: float = 0.0
+    min_position: float = 0.0
+    max_position: float = 0.45
+
+
+@dataclass(frozen=True)
 class MocapConfig:
     rate: float = 120.0
     noise: float = 0.0002
@@ -143,6 +159,9 @@ class Scene:
     mocap: MocapConfig = field(default_factory=MocapConfig)
     initial: InitialConfig = field(default_factory=InitialConfig)
     objects: tuple = ()
+    pipe: Any = None                 #: softarm_sim.models.pipe.Pipe, or None (no pipe)
+    rod: Any = None                  #: softarm_sim.models.pipe.RodParams of the pipe scene
+    linear_stage: LinearStageConfig = field(default_factory=LinearStageConfig)
 
     def with_(self, **changes) -> 'Scene':
         """A copy with top-level fields replaced (e.g. ``seed``)."""
@@ -157,7 +176,8 @@ _POSITIVE = {('time', 'physics_rate'), ('time', 'state_rate'), ('cylinders', 'sp
              ('cylinders', 'gain'), ('cylinders', 'command_timeout'), ('pneumatics', 'line_length'),
              ('pneumatics', 'line_diameter'), ('pneumatics', 'channel_rest_volume'),
              ('stage', 'max_speed'), ('stage', 'max_acceleration'), ('mocap', 'rate'),
-             ('objects', 'radius'), ('objects', 'stiffness'), ('mechanics', 'points_per_segment')}
+             ('objects', 'radius'), ('objects', 'stiffness'), ('mechanics', 'points_per_segment'),
+             ('linear_stage', 'max_speed'), ('linear_stage', 'max_acceleration')}
 _NONNEG = {('time', 'real_time_factor'), ('time', 'actuation_rate'), ('pneumatics', 'dead_volume'), ('mechanics', 'gravity'),
            ('mechanics', 'damping_time'), ('mocap', 'noise'), ('mocap', 'latency'),
            ('actuation', 'snap_up_fill'), ('actuation', 'snap_down_fill'), ('objects', 'damping'),
@@ -227,7 +247,7 @@ def _arm(raw: Any, base: Path | None) -> ArmSpec:
 
 
 _TOP = {'name', 'description', 'arm', 'seed', 'time', 'cylinders', 'pneumatics', 'actuation',
-        'mechanics', 'stage', 'mocap', 'initial', 'objects'}
+        'mechanics', 'stage', 'mocap', 'initial', 'objects', 'pipe', 'rod', 'linear_stage'}
 
 
 def parse_scene(raw: Any, base: Path | None = None) -> Scene:
@@ -273,7 +293,10 @@ def parse_scene(raw: Any, base: Path | None = None) -> Scene:
         stage=_section(StageConfig, raw.get('stage'), 'stage', 'stage'),
         mocap=_section(MocapConfig, raw.get('mocap'), 'mocap', 'mocap'),
         initial=InitialConfig(cylinders=[float(v) for v in cyl0] if isinstance(cyl0, list) else float(cyl0)),
-        objects=tuple(objects))
+        objects=tuple(objects),
+        linear_stage=_section(LinearStageConfig, raw.get('linear_stage'), 'linear_stage', 'linear_stage'))
+    if raw.get('pipe') is not None or raw.get('rod') is not None:
+        scene = replace(scene, **_pipe(raw, scene))
     if not scene.stage.min_angle < scene.stage.max_angle:
         raise SceneError('stage.min_angle', f'must be below stage.max_angle ({scene.stage.max_angle}), '
                                             f'got {scene.stage.min_angle!r}')
@@ -292,6 +315,30 @@ def parse_scene(raw: Any, base: Path | None = None) -> Scene:
     if scene.time.physics_rate < scene.mocap.rate:
         raise SceneError('time.physics_rate', f'must be >= mocap.rate ({scene.mocap.rate})')
     return scene
+
+
+def _pipe(raw: Mapping, scene: Scene) -> dict:
+    """The pipe scene's ``pipe`` and ``rod``, checked against the arm (the pipe model's refusals
+    become :class:`SceneError` naming ``pipe.<field>`` or ``rod.<field>``)."""
+    from softarm_sim.models.pipe import PipeArm, PipeError, pipe_from_dict, rod_params_from_dict
+
+    if raw.get('pipe') is None:
+        raise SceneError('pipe', "missing: a scene with 'rod' needs its pipe")
+    ls = scene.linear_stage
+    if not ls.min_position < ls.max_position:
+        raise SceneError('linear_stage.min_position', f'must be below linear_stage.max_position '
+                                                      f'({ls.max_position}), got {ls.min_position!r}')
+    if not ls.min_position <= ls.initial_position <= ls.max_position:
+        raise SceneError('linear_stage.initial_position', f'must be within [min_position, max_position], '
+                                                          f'got {ls.initial_position!r}')
+    try:
+        pipe = pipe_from_dict(raw['pipe'])
+        rod = rod_params_from_dict(raw.get('rod'))
+        PipeArm(scene.arm, pipe, rod, max_depth=ls.max_position, initial_depth=ls.initial_position)
+    except PipeError as exc:
+        where = exc.field if exc.field.startswith('rod') else f'pipe.{exc.field}'
+        raise SceneError(where, str(exc)) from exc
+    return {'pipe': pipe, 'rod': rod}
 
 
 def _scene_dirs() -> list[Path]:
