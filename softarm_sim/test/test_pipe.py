@@ -153,3 +153,27 @@ def test_rigid_chain_has_free_joints_at_the_segment_ends(spec):
     ei = rigid_chain_stiffness(spec, arm.s)
     assert np.count_nonzero(ei == 0.0) == spec.n_segments - 1
     assert np.all(ei[ei > 0] >= 100 * arm.ei.min())
+
+
+def test_the_paper_schedule():
+    from softarm_sim.models.pipe_trial import InsertionSchedule
+    s = InsertionSchedule(rotation_start=3.0)
+    assert s.base(1.0) == pytest.approx((0.012, 0.0, 0.012, 0.0))
+    d, a, v, w = s.base(10.0)
+    assert d == pytest.approx(0.12) and a == pytest.approx(2 * math.pi * 0.11 * 7.0) and w == pytest.approx(W_ROTARY)
+    d, a, v, w = s.base(40.0)       # both stopped: 40 cm, 2.43 rev
+    assert (d, v, w) == pytest.approx((0.40, 0.0, 0.0)) and a == pytest.approx(2 * math.pi * 2.43)
+    assert s.duration == pytest.approx(0.40 / 0.012 + 2.0)
+
+
+def test_a_trial_that_jams_ends_at_once_with_the_depth_and_force_in_its_reason(spec):
+    """A jam is a failed trial with its reason, not a push that goes on (here: a force limit far
+    below what the bend takes)."""
+    from softarm_sim.models.pipe_trial import InsertionSchedule, run_trial
+    arm = PipeArm(spec, one_bend(entry=0.51))
+    r = run_trial(arm, InsertionSchedule(depth=0.3, rotation_start=1.0), force_limit=0.2)
+    assert not r.exited and r.reason.startswith('jammed: force') and 'at depth' in r.reason
+    assert r.sim_time < 0.3 / 0.012      # it stopped early
+    arm = PipeArm(spec, one_bend(entry=0.51))
+    r = run_trial(arm, InsertionSchedule(depth=0.2, rotation_start=1.0))
+    assert r.exited and r.reason == 'exited' and 0 < r.time_to_exit < 0.2 / 0.012 and r.peak_force > 0
