@@ -222,6 +222,7 @@ class TicStage(ManagedNode):
         self.goal_refusals = 0
         self._setup: list[bytes] = []
         self._homing_poll: int | None = None
+        self._speed_changed = False   # a goal set a speed limit below max_speed on the Tic
         self.start_autostart()
 
     # -- what a subclass defines -----------------------------------------------------------
@@ -413,6 +414,11 @@ class TicStage(ManagedNode):
                     f'(±{c.reach:.6g} {ax.unit} from zero_offset)')
         if not (math.isfinite(speed) and speed >= 0.0):
             return f'max_speed {speed} {ax.unit}/s must be finite and >= 0 (0 = the configured max_speed)'
+        if speed > 0.0:
+            try:
+                c.tic_speed(min(speed, c.max_speed))
+            except ValueError as e:     # slower than the Tic's 1 microstep per 10 000 s
+                return str(e)
         return ''
 
     def _result(self, goal_handle, success: bool, message: str):
@@ -470,8 +476,6 @@ class TicStage(ManagedNode):
             if time.monotonic() > t_end:
                 L.send(L.cmd(tic.Cmd.HALT_AND_HOLD))
                 return self._result(goal_handle, False, f'timeout after {c.goal_timeout_s} s')
-
-    _speed_changed = False   # a goal set a speed limit below max_speed on the Tic
 
     def _stop_now(self) -> tuple[bool, str]:
         """The stop service (the latch is already set): halt and de-energize now."""

@@ -103,14 +103,15 @@ def test_targets_beyond_the_travel_or_not_finite_are_refused_naming_the_limit(st
     for position, speed, why in ((0.5, 0.0, 'outside [min_position, max_position] = [0, 0.45] m'),
                                  (-0.01, 0.0, 'outside [min_position'),
                                  (float('nan'), 0.0, 'non-finite position'),
-                                 (0.01, -1.0, 'max_speed -1.0 m/s')):
+                                 (0.01, -1.0, 'max_speed -1.0 m/s'),
+                                 (0.01, 1e-12, "outside the Tic's 1..")):
         r = _result(client, wait, position, speed)
         assert r.status == GoalStatus.STATUS_ABORTED and why in r.result.message, (position, r.result.message)
     assert emu.device.target_position in (0, round(0.03 * USTEPS_PER_M))   # nothing else reached the Tic
     res = gh.get_result_async()
     wait(res.done, what='the running goal')
     assert res.result().status == GoalStatus.STATUS_SUCCEEDED
-    assert node.goal_refusals == 4
+    assert node.goal_refusals == 5
 
 
 def test_linear_stop_latches_until_linear_enable(stage):
