@@ -76,7 +76,11 @@ def plot(out: dict, path: Path = FIGURE) -> Path:
     p = out['paper']
     ax.set_title(f"Pipe insertion (Sec. 6.1.1, Fig. 21), model: {p['passes']}/{p['n']} passed, peak "
                  f"{p['peak_force_mean_N']:.2f} ± {p['peak_force_std_N']:.2f} N", fontsize=10)
-    s = out['paper_series'][0]
+    s = dict(out['paper_series'][0])
+    if 'linear_velocity' not in s:     # a JSON from before the series held them: the schedule's
+        sched = InsertionSchedule(rotation_start=out['paper']['trials'][0]['rotation_start_s'])
+        s['linear_velocity'] = [sched.base(t)[2] for t in s['t']]
+        s['rotary_velocity'] = [sched.base(t)[3] / (2 * math.pi) for t in s['t']]
     axv.plot(s['t'], [1000 * v for v in s['linear_velocity']], color='tab:purple', label='linear, mm/s')
     axv2 = axv.twinx()
     axv2.plot(s['t'], s['rotary_velocity'], color='tab:brown', label='rotation, rev/s (trial 1)')
