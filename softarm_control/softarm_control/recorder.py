@@ -54,6 +54,8 @@ DEFAULT_TOPICS: tuple[str, ...] = (
     'arm/shape/_action/feedback', 'arm/shape/_action/status',
     'arm/move_to_point/_action/feedback', 'arm/move_to_point/_action/status',
     'stage/rotate/_action/feedback', 'stage/rotate/_action/status',
+    'stage/linear_state', 'stage/force', 'sim/pipe_truth',       # the pipe insertion's (sim_hardware --scene pipe)
+    'stage/translate/_action/feedback', 'stage/translate/_action/status',
 )
 """Topics recorded by default (relative names resolve in the recorder's namespace)."""
 

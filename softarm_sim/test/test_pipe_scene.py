@@ -133,3 +133,4 @@ def test_malformed_pipe_scenes_are_refused_naming_the_field(change, field):
     with pytest.raises(SceneError) as e:
         parse_scene({**SHORT_PIPE, **change})
     assert e.value.field == field, str(e.value)
+
