@@ -1,4 +1,6 @@
 """The pipe insertion's topics in the recorder's defaults and the bag writer's definitions."""
+
+
 def test_the_pipe_topics_are_recorded_and_their_definitions_found():
     """The recorder records the pipe insertion's topics by default, and the bag writer finds
     the definitions of their types (PipeTruth is softarm_msgs', WrenchStamped a standard one)."""
