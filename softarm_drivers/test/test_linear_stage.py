@@ -181,3 +181,24 @@ def test_bad_configuration_fails_configure_naming_it(rclpy_context, tmp_path, pa
             assert why in node.configure_error
         finally:
             node.destroy_node()
+
+
+def test_start_emulated_hardware_serves_the_linear_stage_its_own_tic(rclpy_context):
+    from softarm_sim.emulated import start_emulated_hardware
+    hw = start_emulated_hardware(mode='tcp', linear_stage=True)
+    node = make_node(context=rclpy_context, parameter_overrides=hw.overrides('linear_stage'))
+    obs = rclpy.create_node('observer', context=rclpy_context)
+    ex = MultiThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    ex.add_node(obs)
+    states = []
+    obs.create_subscription(LinearStageState, 'stage/linear_state', states.append, 10)
+    try:
+        wait_until(lambda: states and states[-1].position == 0.0 and hw.tic_linear.device.energized, 20.0,
+                   lambda: ex.spin_once(timeout_sec=0.02), 'linear_stage on the second emulated Tic')
+        assert hw.tic_linear.device.device_number == 15 and not hw.tic.device.energized
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        obs.destroy_node()
+        hw.stop()
