@@ -6,7 +6,11 @@
     softarm_experiment c_shape ...
     softarm_experiment sine_tracking ... [--duration S] [--conditions exp1_w0.63,...]
     softarm_experiment positioning [--trials N] [--seed K] [--scene NAME|FILE] [--out DIR]
+    softarm_experiment pipe_insertion [--trials N] [--scene pipe|FILE] [--out DIR] [--no-rotation]
     softarm_experiment report BAGDIR [--out DIR]
+
+``pipe_insertion`` (Sec. 6.1.1, Figs. 20-21) runs on the pipe scene with its own runner and
+analysis: :mod:`~softarm_control.experiments.pipe_insertion`.
 
 An experiment brings up the simulated graph by itself or, with ``--attach``, uses a graph that
 is already running (not for positioning: the ball moves between trials, which needs the
@@ -98,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--duration', type=float, default=None, metavar='S',
                    help='sine_tracking: s per condition (> 0; default: one period of the wave, at '
                         'least 20 s, plus the offset ramp for Experiment 3)')
+    p.add_argument('--no-rotation', action='store_true', help='pipe_insertion: the base does not turn')
     p.add_argument('--conditions', default=None, metavar='LABELS',
                    help='sine_tracking: comma-separated conditions to run (default: all of '
                         + ', '.join(sine_labels()) + ')')
@@ -143,6 +148,30 @@ def _positioning_options(opts) -> None:
         raise UsageError(f'--trials must be >= 1, not {opts.trials}')
 
 
+PIPE_INSERTION = 'pipe_insertion'
+
+
+def _pipe_main(opts) -> int:
+    """``softarm_experiment pipe_insertion`` (:mod:`~softarm_control.experiments.pipe_insertion`)."""
+    from softarm_control.experiments.pipe_insertion import PipeInsertionSpec, run
+
+    try:
+        unused = [flag for flag, given in (('--attach', opts.attach), ('--seed', opts.seed is not None),
+                                           ('--duration', opts.duration is not None),
+                                           ('--conditions', opts.conditions is not None)) if given]
+        if unused:
+            raise UsageError(f'pipe_insertion does not take {", ".join(unused)}')
+        spec = PipeInsertionSpec(trials=10 if opts.trials is None else opts.trials,
+                                 revolutions=0.0 if opts.no_rotation else 2.43,
+                                 **({} if opts.trial_timeout is None else {'trial_timeout': opts.trial_timeout}))
+        scene = check_scene(opts.scene or 'pipe')
+        out = prepare_out(opts.out or Path('results') / PIPE_INSERTION)
+    except (UsageError, ValueError) as exc:
+        print(f'softarm_experiment: {exc}', file=sys.stderr)
+        return 2
+    return run(spec, scene, out, opts.real_time_factor)
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``softarm_experiment`` (see the module docstring)."""
     argv = list(sys.argv[1:] if args is None else args)
@@ -150,10 +179,14 @@ def main(args: list[str] | None = None) -> int:
         return report_main(argv[1:])
     opts = build_parser().parse_args(argv)
     conditions = None
+    if opts.name == PIPE_INSERTION:
+        return _pipe_main(opts)
     try:
+        if opts.no_rotation:
+            raise UsageError('--no-rotation is for pipe_insertion only')
         if opts.name not in EXPERIMENTS:
-            raise UsageError(f'unknown experiment {opts.name!r}; choose one of {", ".join(EXPERIMENTS)} '
-                             'or "report BAGDIR"')
+            raise UsageError(f'unknown experiment {opts.name!r}; choose one of {", ".join(EXPERIMENTS)}, '
+                             f'{PIPE_INSERTION} or "report BAGDIR"')
         if opts.trial_timeout is not None and not opts.trial_timeout > 0:
             raise UsageError(f'--trial-timeout must be > 0 s, not {opts.trial_timeout}')
         if opts.name == 'positioning':
