@@ -164,7 +164,8 @@ class Pipe:
     def exit_point(self) -> np.ndarray:
         return self.points[-1]
 
-    def nearest(self, x: np.ndarray, hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def nearest(self, x: np.ndarray, hint: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """For points ``x`` (K, 3), m: the arc coordinate ``s`` (K,) of the nearest centreline point
         (below 0 before the mouth, above :attr:`length` past the exit, along the end tangents),
         the offset ``d`` (K, 3) across the centreline tangent there, that tangent (K, 3) and the
