@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import pytest
+import yaml
 
 from softarm_control.bringup import BringupError, GraphConfig, NodeEntry, ProcessGraph, resolve_entry
 
@@ -42,3 +43,31 @@ def test_two_processes_of_one_executable_each_keep_their_process_and_log(tmp_pat
     assert all(p.poll() is not None for p in procs)
     assert 'device 15' in (tmp_path / 'tic_emulator-2.log').read_text()
     assert 'device 14' in (tmp_path / 'tic_emulator.log').read_text()
+
+
+@pytest.mark.parametrize('composed', [True, False], ids=['composed', 'processes'])
+def test_an_optional_node_that_cannot_start_leaves_the_graph_running(processes, executable, tmp_path, composed):
+    """A linear stage that is not plugged in (optional) is reported and the graph runs on; the
+    same node not optional ends the graph."""
+    import subprocess
+
+    for optional in (True, False):
+        cfg = tmp_path / f'bringup_{optional}.yaml'
+        cfg.write_text(yaml.safe_dump({
+            'modes': {'hardware': {'use_sim_time': False, 'nodes': [
+                {'node': 'softarm_drivers/rotary_stage'},
+                {'node': 'softarm_drivers/linear_stage', 'optional': optional}]}},
+            'parameters': {'/**': {'ros__parameters': {'autostart': True}},
+                           'rotary_stage': {'ros__parameters': {'port': 'loop://', 'require_command_timeout': False}},
+                           'linear_stage': {'ros__parameters': {'port': str(tmp_path / 'no_such_port')}}}}))
+        cmd = [str(executable('softarm_control', 'softarm_bringup')), '--mode', 'hardware', '--config', str(cfg),
+               '--log-dir', str(tmp_path / f'logs_{optional}_{composed}')] + ([] if composed else ['--processes'])
+        proc = processes.start(cmd, name=f'bringup_{optional}')
+        if optional:
+            proc.wait_for_output(r'optional (softarm_drivers/)?linear_stage (did not start|ended)', timeout=60.0)
+            with pytest.raises(subprocess.TimeoutExpired):   # it keeps running: nothing else ends it
+                proc.popen.wait(2.0)
+            assert processes.stop(proc) in (0, -2, 130), proc.output()
+        else:
+            assert proc.popen.wait(60) == 1, proc.output()
+            assert 'no_such_port' in proc.output()
