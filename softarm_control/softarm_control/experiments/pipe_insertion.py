@@ -129,9 +129,11 @@ class _Trials:
         tips: list[tuple[float, float]] = []
         reason = ''
         angle0 = self.truth.angle
+        peak = 0.0
         while True:
             self.ex.spin_once(timeout_sec=0.02)
             tr = self.truth
+            peak = max(peak, tr.insertion_force)
             if rotating and len(goals) == 1 and tr.entered:    # the paper starts turning there
                 goals.append(self._goal(self.rotate, self._Rotate.Goal(angle=angle0 + 2 * math.pi * s.revolutions)))
                 self.event('rotation_start', index=index)
@@ -146,7 +148,7 @@ class _Trials:
             elif (pushing and not tr.exited and tr.tip_arc >= 0 and t - tips[0][0] >= 0.99 * s.jam_window
                   and tr.tip_arc - tips[0][1] < s.jam_advance):
                 reason = (f'jammed: the tip advanced {1e3 * (tr.tip_arc - tips[0][1]):.1f} mm in {s.jam_window:g} s '
-                          f'at depth {tr.depth:.3f} m, {tr.tip_arc:.3f} m into the pipe')
+                          f'at depth {tr.depth:.3f} m, {tr.tip_arc:.3f} m into the pipe, peak force {peak:.2f} N')
             elif time.monotonic() - t_start > s.trial_timeout:
                 reason = f'timeout after {s.trial_timeout:g} s (wall)'
             if reason or all(res.done() for _, res in goals):
