@@ -149,6 +149,8 @@ def test_spinning_the_arm_turns_the_friction_away_from_the_axis(spec):
 
 
 def test_rigid_chain_has_free_joints_at_the_segment_ends(spec):
+    assert np.array_equal(PipeArm(spec, one_bend(), RodParams(rigid_chain=100.0, mass_scale=100.0, dt=0.001)).ei,
+                          rigid_chain_stiffness(spec, PipeArm(spec, one_bend()).s, 100.0))
     arm = PipeArm(spec, one_bend())
     ei = rigid_chain_stiffness(spec, arm.s)
     assert np.count_nonzero(ei == 0.0) == spec.n_segments - 1

@@ -256,6 +256,9 @@ class RodParams:
     :ivar damping_time: time constant of the transverse and stretch damping, s.
     :ivar dt: integration step, s.
     :ivar gravity: (3,) m/s² in the stage frame (+z down the stage axis).
+    :ivar rigid_chain: 0 = the soft arm; > 0 = a chain of rigid links of the arm's segments with
+        free joints, each link this many times as stiff (:func:`rigid_chain_stiffness`; the
+        confinement comparison of Sec. 6.1, which needs a smaller ``dt``).
     """
 
     n_nodes: int = 41
@@ -267,6 +270,7 @@ class RodParams:
     damping_time: float = 0.05
     dt: float = 2.0e-3
     gravity: tuple[float, float, float] = (0.0, 0.0, GRAVITY)
+    rigid_chain: float = 0.0
 
     def __post_init__(self) -> None:
         if isinstance(self.n_nodes, bool) or not isinstance(self.n_nodes, int) or self.n_nodes < 4:
@@ -278,6 +282,8 @@ class RodParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise PipeError(f'rod.{name}', f'must be a finite number > 0, got {v!r}')
+        if not (math.isfinite(self.rigid_chain) and self.rigid_chain >= 0.0):
+            raise PipeError('rod.rigid_chain', f'must be a finite number >= 0, got {self.rigid_chain!r}')
         g = np.asarray(self.gravity, dtype=float)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise PipeError('rod.gravity', f'must be 3 finite numbers, got {self.gravity!r}')
@@ -345,8 +351,8 @@ class PipeArm:
     """The passive arm in the pipe, stepped with a fixed step; see the module docstring.
 
     :param spec: the arm. :param pipe: the pipe. :param params: the rod's numbers.
-    :param bending_stiffness: optional (n_nodes,) EI per node, N·m² (e.g.
-        :func:`rigid_chain_stiffness`); default the arm's.
+    :param bending_stiffness: optional (n_nodes,) EI per node, N·m²; default the arm's (or the
+        rigid chain's, ``params.rigid_chain``).
     :param max_depth: the deepest base position the scene drives to (the linear stage's
         travel), m: the part of the arm that then passes the mouth must fit the pipe.
     :param initial_depth: the base's depth at the start, m; the arm starts straight along +z.
@@ -382,7 +388,12 @@ class PipeArm:
         w = np.full(n, self.h)
         w[[0, -1]] *= 0.5
         self.mass = seg_mass[seg] * w                            # kg per node
-        self.ei = _segment_ei(spec, self.s) if bending_stiffness is None else np.asarray(bending_stiffness, float)
+        if bending_stiffness is not None:
+            self.ei = np.asarray(bending_stiffness, float)
+        elif params.rigid_chain > 0.0:
+            self.ei = rigid_chain_stiffness(spec, self.s, params.rigid_chain)
+        else:
+            self.ei = _segment_ei(spec, self.s)
         if self.ei.shape != (n,) or not np.all(np.isfinite(self.ei)) or np.any(self.ei < 0):
             raise PipeError('bending_stiffness', f'must be {n} finite numbers >= 0')
         self.m_inertial = params.mass_scale * self.mass
