@@ -16,7 +16,8 @@ cell above ``force_limit``) cancels both goals: a failed trial with the depth an
 in its reason. Between trials the arm is pulled back out and the stage turned back.
 
 Then everything is computed **from the bag** (:func:`analyse`): per trial the peak insertion
-force (``stage/force`` samples averaged over 0.1 s), the force and depth against time, the time
+force (the load cell, ``stage/force``, averaged over 0.1 s; ``sim/pipe_truth``'s copy of it if
+the bag has no ``stage/force``), the force and depth against time, the time
 to exit; ``DIR/summary.json``, ``DIR/trials.csv``, ``DIR/pipe_insertion_fig21.png`` (Fig. 21:
 force and depth against time for every trial, the base velocities below) and a table beside the
 paper's 10/10 and 11.8 ± 1.2 N. Success = the tip passed the pipe's exit. The "actuated task"
@@ -239,8 +240,9 @@ def analyse(bag: Path, spec: PipeInsertionSpec, force_window: float = 0.1) -> di
         return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
 
     windows, cur = [], None
-    series: dict[str, list] = {'truth': [], 'linear': [], 'rotary': []}
-    for bm in read_messages(bag, ['/' + EVENTS, '/sim/pipe_truth', '/stage/linear_state', '/stage/state']):
+    series: dict[str, list] = {'truth': [], 'linear': [], 'rotary': [], 'force': []}
+    for bm in read_messages(bag, ['/' + EVENTS, '/sim/pipe_truth', '/stage/linear_state', '/stage/state',
+                                  '/stage/force']):
         if bm.topic == '/' + EVENTS:
             ev = json.loads(bm.msg.data)
             if ev['event'] == 'trial_start':
@@ -252,6 +254,8 @@ def analyse(bag: Path, spec: PipeInsertionSpec, force_window: float = 0.1) -> di
         elif bm.topic == '/sim/pipe_truth':
             m = bm.msg
             series['truth'].append((bm.log_time_ns, stamp(m), m.depth, m.tip_arc, m.exited, m.insertion_force))
+        elif bm.topic == '/stage/force':       # the load cell
+            series['force'].append((bm.log_time_ns, stamp(bm.msg), bm.msg.wrench.force.z))
         elif bm.topic == '/stage/linear_state':
             series['linear'].append((bm.log_time_ns, stamp(bm.msg), bm.msg.velocity))
         else:
@@ -265,8 +269,10 @@ def analyse(bag: Path, spec: PipeInsertionSpec, force_window: float = 0.1) -> di
         t = np.array([r[1] for r in rows])
         t0 = t[0]
         t = t - t0
-        force = np.array([r[5] for r in rows])
-        dt = float(np.median(np.diff(t))) if len(t) > 1 else force_window
+        cell = [r for r in series['force'] if w['t0'] <= r[0] <= w['t1']]
+        force_t = np.array([r[1] - t0 for r in cell]) if cell else t
+        force = np.array([r[2] for r in cell]) if cell else np.array([r[5] for r in rows])
+        dt = float(np.median(np.diff(force_t))) if len(force_t) > 1 else force_window
         k = max(1, int(round(force_window / dt)))
         smooth = np.convolve(force, np.ones(k) / k, mode='valid') if len(force) >= k else force
         exited = [r[4] for r in rows]
@@ -278,8 +284,8 @@ def analyse(bag: Path, spec: PipeInsertionSpec, force_window: float = 0.1) -> di
         trials.append({'index': w['index'], 'passed': passed, 'reason': reason,
                        'peak_force_N': float(smooth.max()), 'time_to_exit_s': exit_t,
                        'final_depth_m': float(rows[-1][2]),
-                       'series': {'t': t.round(3).tolist(), 'force': force.round(4).tolist(),
-                                  'depth': [round(r[2], 5) for r in rows],
+                       'series': {'t': t.round(3).tolist(), 'depth': [round(r[2], 5) for r in rows],
+                                  'force_t': force_t.round(3).tolist(), 'force': force.round(4).tolist(),
                                   'linear_t': [round(a, 3) for a, _ in lin], 'linear_velocity': [b for _, b in lin],
                                   'rotary_t': [round(a, 3) for a, _ in rot], 'rotary_velocity': [b for _, b in rot]}})
     peaks = np.array([tr['peak_force_N'] for tr in trials if 'peak_force_N' in tr])
@@ -314,7 +320,7 @@ def plot(summary: dict, path: Path) -> Path:
     axd = ax.twinx()
     for i, t in enumerate(x for x in summary['trials'] if 'series' in x):
         s = t['series']
-        ax.plot(s['t'], s['force'], color='tab:blue', lw=0.8, alpha=0.7, label='insertion force' if i == 0 else None)
+        ax.plot(s['force_t'], s['force'], color='tab:blue', lw=0.8, alpha=0.7, label='insertion force' if i == 0 else None)
         axd.plot(s['t'], [100 * d for d in s['depth']], color='tab:gray', lw=0.8, label='depth' if i == 0 else None)
         if i == 0:
             axv.plot(s['linear_t'], [1000 * v for v in s['linear_velocity']], color='tab:purple', label='linear, mm/s')
