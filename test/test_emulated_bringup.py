@@ -121,8 +121,13 @@ def test_emulated_bringup_drivers_emulators_and_physics(processes, executable, r
         spin_until(arm_turned, 10.0, 'the bent arm turned by the stage angle')
     finally:
         node.destroy()
+    from pathlib import Path
+
+    from softarm_control.bringup import GraphConfig
     pids = [int(p) for p in re.findall(r'\(pid (\d+)\)', bringup.output())]
-    assert len(pids) == 8, bringup.output()
+    # one process per entry of the mode (two Tic emulators: the rotary and the linear stage's)
+    assert len(pids) == len(GraphConfig.load(None, 'emulated', run_dir=Path('/nonexistent')).nodes), bringup.output()
+    assert re.search(r'started softarm_drivers/linear_stage', bringup.output())
     os.killpg(bringup.popen.pid, signal.SIGINT)
     assert bringup.popen.wait(30) == 0, logs()
     for pid in pids:  # no orphans: every child the bringup started is gone
