@@ -8,6 +8,8 @@
 * :mod:`.fused` — cylinders, gas, actuation and arm dynamics as one compiled step;
 * :mod:`.stage` — the rotary stage and its motion profile (shared with the Tic emulator);
   :mod:`.mocap` — motion capture;
+* :mod:`.pipe` — the pipe scene: the passive arm as an elastic rod in a bent pipe, with friction;
+  :mod:`.pipe_trial` — the paper's insertion schedule on it;
 * :mod:`.scene` — scene files; :mod:`.simulator` — all of it, stepped with a fixed step;
   :mod:`.precompile` — compiles every shipped scene's step ahead of use.
 
