@@ -27,6 +27,7 @@ setup(
             'configuration_controller = softarm_control.configuration_controller:main',
             'positioner = softarm_control.positioner:main',
             'recorder = softarm_control.recorder:main',
+            'arm_visualizer = softarm_control.arm_visualizer:main',
             'softarm_experiment = softarm_control.experiments.cli:main',
             'softarm_bringup = softarm_control.bringup:main'
         ],

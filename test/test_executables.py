@@ -13,7 +13,7 @@ EXECUTABLES = [
     ('softarm_perception', 'mocap_endpoints'), ('softarm_perception', 'state_estimator'),
     ('softarm_control', 'configuration_controller'), ('softarm_control', 'positioner'),
     ('softarm_control', 'recorder'), ('softarm_control', 'softarm_experiment'),
-    ('softarm_control', 'softarm_bringup'),
+    ('softarm_control', 'softarm_bringup'), ('softarm_control', 'arm_visualizer'),
     ('softarm_drivers', 'jrk_driver'), ('softarm_drivers', 'rotary_stage'),
     ('softarm_sim', 'sim_hardware'), ('softarm_sim', 'jrk_emulator'), ('softarm_sim', 'natnet_server'),
 ]
@@ -57,6 +57,7 @@ def _error_lines(text: str) -> list[str]:
     ('softarm_control', 'configuration_controller', 'plane_angle:=9.0', 'plane_angle'),
     ('softarm_control', 'positioner', 'target_offset:=[0.1]', 'target_offset must be 3 finite numbers'),
     ('softarm_control', 'recorder', 'flush_period:=100.0', 'flush_period'),
+    ('softarm_control', 'arm_visualizer', 'rate:=0.0', 'rate'),
     ('softarm_control', 'recorder', 'output:={existing}', 'exists'),
     ('softarm_perception', 'state_estimator', 'reference_lengths:=[0.1, 0.1, -0.1, 0.1]', 'reference_lengths'),
     ('softarm_sim', 'sim_hardware', 'actuators:=both', "actuators must be 'internal' or 'external'"),

@@ -13,6 +13,7 @@ modes:
       - softarm_perception/state_estimator
       - softarm_control/configuration_controller
       - softarm_control/positioner
+      - softarm_control/arm_visualizer
   hardware:
     use_sim_time: false
     nodes:
@@ -22,6 +23,7 @@ modes:
       - softarm_drivers/rotary_stage
       - softarm_control/configuration_controller
       - softarm_control/positioner
+      - softarm_control/arm_visualizer
   # The whole hardware path minus the wires: the real drivers against byte-exact emulators,
   # the simulator supplying the physics. The emulators are processes serving ptys linked at
   # {run_dir}/jrk0 and {run_dir}/tic0; jrk_driver and rotary_stage open them, publish
@@ -44,6 +46,7 @@ modes:
       - softarm_perception/state_estimator
       - softarm_control/configuration_controller
       - softarm_control/positioner
+      - softarm_control/arm_visualizer
     parameters:
       sim_hardware:
         ros__parameters:

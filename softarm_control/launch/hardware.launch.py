@@ -22,4 +22,5 @@ def generate_launch_description():
         Node(package='softarm_control', executable='configuration_controller', name='configuration_controller',
              parameters=params),
         Node(package='softarm_control', executable='positioner', name='positioner', parameters=params),
+        Node(package='softarm_control', executable='arm_visualizer', name='arm_visualizer', parameters=params),
     ])

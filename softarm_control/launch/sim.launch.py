@@ -21,4 +21,5 @@ def generate_launch_description():
         Node(package='softarm_control', executable='configuration_controller', name='configuration_controller',
              parameters=common),
         Node(package='softarm_control', executable='positioner', name='positioner', parameters=common),
+        Node(package='softarm_control', executable='arm_visualizer', name='arm_visualizer', parameters=common),
     ])

@@ -18,6 +18,11 @@ scan. A file cut at any byte (killed while a chunk was being written, or copied 
 up to its last complete record: the tail after it is left, and :class:`BagReadReport` says how
 many bytes that was and counts the messages read, per topic (``metadata.yaml``'s counts are the
 last flush's, not what the file holds).
+
+Readers: every recorded topic decodes with ``rosbags`` (:func:`read_messages_rosbags`) and with
+:func:`read_messages`; with the stock ``mcap`` Python reader (``mcap_ros2``) every one but the
+actions' ``NAME/_action/feedback`` (type ``pkg/action/X_FeedbackMessage``, a name that reader
+rejects), which :func:`decoder_factory` teaches it.
 """
 from __future__ import annotations
 
@@ -526,12 +531,17 @@ def is_finished(mcap_path: str | os.PathLike) -> bool:
         return fh.read() == _MCAP_MAGIC
 
 
-def _decoder_factory():
+def decoder_factory():
     """mcap-ros2-support's decoder factory, taught action message names.
 
     Its vendored rosidl parser rejects ``_`` in message names, so the topic types of actions
     (``pkg/action/X_FeedbackMessage``) do not decode as written by rosbag2. The wire format
     does not depend on names: such schemas are decoded under names with the ``_`` removed.
+    For users of the ``mcap`` reader:
+    ``make_reader(fh, decoder_factories=[decoder_factory()]).iter_decoded_messages()`` decodes
+    every topic of our bags, ``_action/feedback`` included (every other recorded topic, the
+    actions' plain ``NAME/goal`` and ``NAME/result`` copies among them, decodes with the stock
+    ``mcap_ros2.decoder.DecoderFactory`` too).
     """
     import re
 
@@ -572,7 +582,7 @@ def read_messages(bagdir: str | os.PathLike, topics: Iterable[str] | None = None
         size = path.stat().st_size
         with open(path, 'rb') as fh:
             if is_finished(path):
-                reader = make_reader(fh, decoder_factories=[_decoder_factory()])
+                reader = make_reader(fh, decoder_factories=[decoder_factory()])
                 info = BagFileRead(path, size, True, size)
                 summary = reader.get_summary()
                 if summary is not None and summary.statistics is not None:
@@ -644,7 +654,7 @@ def _read_unfinished(fh, wanted, info: BagFileRead) -> Iterator[BagMessage]:
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
-    factory = _decoder_factory()
+    factory = decoder_factory()
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     decoders: dict[int, Any] = {}

@@ -54,6 +54,10 @@ DEFAULT_TOPICS: tuple[str, ...] = (
     'arm/shape/_action/feedback', 'arm/shape/_action/status',
     'arm/move_to_point/_action/feedback', 'arm/move_to_point/_action/status',
     'stage/rotate/_action/feedback', 'stage/rotate/_action/status',
+    # the actions' plain goal and result copies (softarm_ros.actions): decodable by every reader
+    'arm/shape/goal', 'arm/shape/result', 'arm/move_to_point/goal', 'arm/move_to_point/result',
+    'stage/rotate/goal', 'stage/rotate/result',
+    'arm/markers', 'scene/markers',
 )
 """Topics recorded by default (relative names resolve in the recorder's namespace)."""
 
@@ -89,7 +93,10 @@ def import_message_type(type_name: str):
         return getattr(mod, name)
     base, _, part = name.rpartition('_')
     if kind == 'action' and hasattr(mod, base):
-        impl = getattr(getattr(mod, base), 'Impl')
+        action = getattr(mod, base)
+        if part in ('Goal', 'Result', 'Feedback'):
+            return getattr(action, part)
+        impl = getattr(action, 'Impl')
         if hasattr(impl, part):
             return getattr(impl, part)
     raise ImportError(f'{type_name}: no such type in {pkg}.{kind}')

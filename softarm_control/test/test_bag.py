@@ -184,3 +184,80 @@ def test_a_bag_cut_at_any_byte_reads_every_complete_chunk_and_nothing_else(tmp_p
             if report.truncated:
                 assert 0 <= report.cut_bytes <= len(data) - max([8] + [e for e in ends if e <= cut])
             shutil.rmtree(d)
+
+
+def _one_of_each_recorded_type():
+    """(topic, type name, message) for every topic the recorder records by default."""
+    from action_msgs.msg import GoalStatus, GoalStatusArray
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import Point
+    from softarm_msgs.action import MoveToPoint, RotateStage, ShapeTarget
+    from softarm_msgs.msg import CylinderCommand, CylinderState, SegmentEndpoints, StageState
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from softarm_control.arm_visualizer import to_marker
+    from softarm_control.marker_geometry import REFERENCE_RED, shape_line
+
+    line = to_marker(shape_line('reference', [1.0, 2.0, 3.0, 4.0], [0.1] * 4, 0.2, REFERENCE_RED), None)
+    ball = Marker(ns='scene', id=0, type=Marker.SPHERE)
+    out = [('/mocap/endpoints', 'softarm_msgs/msg/SegmentEndpoints',
+            SegmentEndpoints(endpoints=[Point(x=0.1)] * 4, valid=[True, False, True, True])),
+           ('/arm/state', 'softarm_msgs/msg/ArmState', _arm_state([1.0] * 4, [0.1] * 4, True, 'arm_base')),
+           ('/arm/reference', 'softarm_msgs/msg/ArmState', _arm_state([2.0] * 4, [0.1] * 4, True, 'arm_base')),
+           ('/cylinders/command', 'softarm_msgs/msg/CylinderCommand', CylinderCommand(position=[0.01] * 16)),
+           ('/cylinders/state', 'softarm_msgs/msg/CylinderState', CylinderState(position=[0.01] * 16)),
+           ('/stage/state', 'softarm_msgs/msg/StageState', StageState(angle=0.3)),
+           ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DiagnosticArray(status=[DiagnosticStatus(
+               name='x: y', values=[KeyValue(key='k', value='v')])])),
+           ('/arm/markers', 'visualization_msgs/msg/MarkerArray', MarkerArray(markers=[line, ball])),
+           ('/scene/markers', 'visualization_msgs/msg/MarkerArray', MarkerArray(markers=[ball]))]
+    for name, action, goal, result, fb in (
+            ('arm/shape', 'ShapeTarget', ShapeTarget.Goal(curvature=[1.0] * 4), ShapeTarget.Result(success=True),
+             ShapeTarget.Impl.FeedbackMessage()),
+            ('arm/move_to_point', 'MoveToPoint', MoveToPoint.Goal(target=Point(x=0.07)),
+             MoveToPoint.Result(reached=Point(x=0.069)), MoveToPoint.Impl.FeedbackMessage()),
+            ('stage/rotate', 'RotateStage', RotateStage.Goal(angle=0.5), RotateStage.Result(angle=0.5),
+             RotateStage.Impl.FeedbackMessage())):
+        out += [(f'/{name}/goal', f'softarm_msgs/action/{action}_Goal', goal),
+                (f'/{name}/result', f'softarm_msgs/action/{action}_Result', result),
+                (f'/{name}/_action/status', 'action_msgs/msg/GoalStatusArray',
+                 GoalStatusArray(status_list=[GoalStatus(status=GoalStatus.STATUS_EXECUTING)])),
+                (f'/{name}/_action/feedback', f'softarm_msgs/action/{action}_FeedbackMessage', fb)]
+    return out
+
+
+def test_every_recorded_topic_decodes_with_mcap_rosbags_and_ours(tmp_path: Path):
+    """Each topic the recorder records by default decodes with rosbags and with our reader;
+    with the stock ``mcap_ros2`` decoder every one but the actions' ``_action/feedback`` (whose
+    type name ``X_FeedbackMessage`` that reader rejects: their content is on plain topics too),
+    and those with :func:`~softarm_control.bag.decoder_factory`."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from softarm_control.bag import decoder_factory
+    from softarm_control.recorder import DEFAULT_TOPICS
+
+    msgs = _one_of_each_recorded_type()
+    recorded = {t if t.startswith('/') else '/' + t for t in DEFAULT_TOPICS}
+    assert {t for t, _, _ in msgs} == recorded
+    bag = tmp_path / 'bag'
+    with BagWriter(bag) as w:
+        for i, (topic, msgtype, msg) in enumerate(msgs):
+            w.add_topic(topic, msgtype)
+            w.write_message(topic, 1000 + i, msg)
+    internal = {t for t in recorded if t.endswith('/_action/feedback')}
+    with open(bag / 'bag.mcap', 'rb') as fh:
+        stock = {ch.topic: dec for _, ch, _, dec in
+                 make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                     topics=sorted(recorded - internal))}
+    assert set(stock) == recorded - internal
+    assert stock['/arm/markers'].markers[0].points[-1].z > 0.3
+    assert stock['/arm/move_to_point/result'].reached.x == pytest.approx(0.069)
+    with open(bag / 'bag.mcap', 'rb') as fh:
+        taught = {ch.topic for _, ch, _, _ in
+                  make_reader(fh, decoder_factories=[decoder_factory()]).iter_decoded_messages()}
+    assert taught == recorded
+    assert {m.topic for m in read_messages(bag)} == recorded
+    via_rosbags = {m.topic: m.msg for m in read_messages_rosbags(bag)}
+    assert set(via_rosbags) == recorded
+    assert via_rosbags['/arm/shape/goal'].curvature.tolist() == [1.0] * 4

@@ -21,6 +21,13 @@ completes (from its done callback, on an executor task). The callback moves the 
 its terminal state (``succeed``, ``abort``, ``canceled``) before it completes the future with the
 result message; a goal still active then is aborted, as rclpy does. An execute callback that
 returns the result itself, or is a coroutine, runs as in rclpy.
+
+**Plain copies of goals and results.** The action's own topics (``NAME/_action/feedback``, of
+type ``pkg/action/X_FeedbackMessage``) cannot be decoded by every bag reader: the ``mcap``
+Python reader (``mcap_ros2``) rejects the ``_`` in ``X_FeedbackMessage``. So the server also
+publishes every goal it starts executing on ``NAME/goal`` (type ``pkg/action/X_Goal``) and every
+result it sends on ``NAME/result`` (``pkg/action/X_Result``), reliable and latched (depth 1):
+plain messages that every reader decodes, for viewers (``arm_visualizer``) and bags.
 """
 from __future__ import annotations
 
@@ -29,9 +36,19 @@ import threading
 import traceback
 
 from rclpy import action
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
-__all__ = ['ActionClient', 'ActionServer', 'end_goal']
+__all__ = ['ActionClient', 'ActionServer', 'end_goal', 'echo_topics']
+
+
+def echo_topics(action_name: str) -> tuple[str, str]:
+    """The topics of an action's plain goal and result copies: ``(NAME/goal, NAME/result)``."""
+    return f'{action_name}/goal', f'{action_name}/result'
+
+
+ECHO_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""QoS of the goal and result copies: a late subscriber (a viewer, the recorder) gets the last one."""
 
 
 class ActionClient(action.ActionClient):
@@ -60,9 +77,23 @@ class ActionClient(action.ActionClient):
 
 
 class ActionServer(action.ActionServer):
-    """rclpy's ``ActionServer``; an execute callback may return a ``Future`` of the result."""
+    """rclpy's ``ActionServer``; an execute callback may return a ``Future`` of the result; goals
+    and results copied to ``NAME/goal`` and ``NAME/result`` (see the module docstring)."""
+
+    def __init__(self, node, action_type, action_name, *args, **kwargs) -> None:
+        super().__init__(node, action_type, action_name, *args, **kwargs)
+        goal_topic, result_topic = echo_topics(action_name)
+        self._goal_pub = node.create_publisher(action_type.Goal, goal_topic, ECHO_QOS)
+        self._result_pub = node.create_publisher(action_type.Result, result_topic, ECHO_QOS)
+
+    def _echo(self, goal_handle) -> None:
+        self._goal_pub.publish(goal_handle.request)
+        fut = self._result_futures.get(bytes(goal_handle.goal_id.uuid))
+        if fut is not None:
+            fut.add_done_callback(lambda f: self._result_pub.publish(f.result().result))
 
     def notify_execute(self, goal_handle, execute_callback):
+        self._echo(goal_handle)
         if execute_callback is None:
             if self._execute_callback is None:
                 return
@@ -111,6 +142,12 @@ class ActionServer(action.ActionServer):
         fut = self._result_futures.get(goal_uuid)
         if fut is not None:      # (gone: the server was destroyed meanwhile)
             fut.set_result(response)
+
+
+    def destroy(self) -> None:
+        super().destroy()
+        self._node.destroy_publisher(self._goal_pub)
+        self._node.destroy_publisher(self._result_pub)
 
 
 def end_goal(goal_handle, succeeded: bool) -> None:

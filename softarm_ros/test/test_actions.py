@@ -266,3 +266,67 @@ def test_end_goal_cancels_only_a_goal_whose_client_asked(rclpy_context):
             assert result.result().status == status
     finally:
         _teardown(*parts)
+
+
+# -- ActionServer: plain copies of goals and results --------------------------------------------
+
+@pytest.mark.parametrize('kind', ['returns the result', 'returns a Future', 'coroutine'])
+def test_goals_and_results_are_copied_to_plain_latched_topics(rclpy_context, kind):
+    """The action's own feedback type (X_FeedbackMessage) is not decodable by every bag reader;
+    every goal the server executes and every result it sends also go out as plain X_Goal /
+    X_Result messages on NAME/goal and NAME/result, latched for late subscribers."""
+    from rclpy.task import Future
+
+    from softarm_ros.actions import ECHO_QOS, ActionServer, echo_topics
+
+    server_node = rclpy.create_node('server', context=rclpy_context)
+    client_node = rclpy.create_node('client', context=rclpy_context)
+
+    def result_of(goal_handle):
+        goal_handle.succeed()
+        return RotateStage.Result(success=True, message='turned', angle=goal_handle.request.angle)
+
+    def execute(goal_handle):
+        if kind == 'returns a Future':
+            fut = Future()
+            fut.set_result(result_of(goal_handle))
+            return fut
+        return result_of(goal_handle)
+
+    async def execute_async(goal_handle):
+        return result_of(goal_handle)
+
+    server = ActionServer(server_node, RotateStage, 'stage/rotate',
+                          execute_async if kind == 'coroutine' else execute)
+    client = ActionClient(client_node, RotateStage, 'stage/rotate')
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(server_node)
+    ex.add_node(client_node)
+
+    def spin_until(pred, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while not pred():
+            assert time.monotonic() < deadline, 'timed out'
+            ex.spin_once(timeout_sec=0.02)
+
+    try:
+        assert echo_topics('stage/rotate') == ('stage/rotate/goal', 'stage/rotate/result')
+        spin_until(client.server_is_ready)
+        done = client.send_goal_async(RotateStage.Goal(angle=0.25))
+        spin_until(done.done)
+        res = done.result().get_result_async()
+        spin_until(res.done)
+        assert res.result().result.message == 'turned'
+        # a subscriber that comes after the goal ended still gets both (latched)
+        goals, results = [], []
+        client_node.create_subscription(RotateStage.Goal, 'stage/rotate/goal', goals.append, ECHO_QOS)
+        client_node.create_subscription(RotateStage.Result, 'stage/rotate/result', results.append, ECHO_QOS)
+        spin_until(lambda: goals and results)
+        assert goals[0].angle == 0.25
+        assert results[0].success and results[0].angle == 0.25
+    finally:
+        ex.shutdown()
+        client.destroy()
+        server.destroy()
+        client_node.destroy_node()
+        server_node.destroy_node()

@@ -2,7 +2,8 @@
 
 Same names as the hardware (ARCHITECTURE.md): subscribes ``cylinders/command``; publishes
 ``cylinders/state``, ``stage/state``, ``mocap/endpoints`` (sensor-data QoS), ``/diagnostics`` and
-``/clock``; serves the ``stage/rotate`` action and the latched ``cylinders/stop`` / ``stage/stop``
+``/clock``, and the scene's objects once per configure on ``scene/markers`` (latched,
+:mod:`softarm_sim.scene_markers`); serves the ``stage/rotate`` action and the latched ``cylinders/stop`` / ``stage/stop``
 with ``cylinders/enable`` / ``stage/enable`` services. The physics is
 :class:`softarm_sim.models.simulator.Simulator` (no rclpy there).
 
@@ -94,15 +95,17 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from softarm_msgs.action import RotateStage
 from softarm_msgs.msg import ArmState, CylinderCommand, CylinderState, SegmentEndpoints, StageState
 from softarm_ros import diagnostics
-from softarm_ros.actions import ActionServer, end_goal
+from softarm_ros.actions import ECHO_QOS, ActionServer, end_goal
 from softarm_ros.executors import events_executor
 from softarm_ros.lifecycle import ManagedNode
 from softarm_ros.node import run
 from softarm_ros.params import declare, param, read
 from softarm_ros.safety import StopLatch, serve_stop
 from softarm_ros.stamps import StampOutOfRange, ns_from_time, time_from_seconds
+from visualization_msgs.msg import MarkerArray
 
 from softarm_sim.models.scene import Scene, SceneError, load_scene
+from softarm_sim.scene_markers import scene_markers
 from softarm_sim.models.simulator import Simulator
 
 NODE_NAME = 'sim_hardware'
@@ -322,6 +325,13 @@ class SimHardware(ManagedNode):
         self._stepping_wall = 0.0
         self._frames = 0
         self._publish_clock()
+        # the scene's objects for viewers (arm_visualizer passes them on in arm/markers)
+        markers, skipped = scene_markers(scene.objects)
+        self._pub_scene = self.create_publisher(MarkerArray, 'scene/markers', ECHO_QOS)
+        self._pub_scene.publish(markers)
+        self._entities.append(self._pub_scene)
+        if skipped:
+            self.get_logger().warning(f'scene/markers: objects of type {sorted(set(skipped))} are not drawn')
         self.get_logger().info(
             f'scene {scene.name!r}: {scene.arm.n_segments} segments, mechanics '
             f'{scene.mechanics.mode}, pneumatics {scene.pneumatics.mode}, physics '

@@ -54,8 +54,9 @@ RETURN_ACCELERATION = 30.0
 """κ̈_max for the return, 1/(m s²)."""
 KNOWN_SCENES = ('kinematic', 'hanging', 'sine_tracking', 'ball')
 GRAPH_NODES = ('softarm_sim/sim_hardware', 'softarm_perception/state_estimator',
-               'softarm_control/configuration_controller')
-"""What the shape and sine experiments need of the sim graph (no positioner: it would only take CPU)."""
+               'softarm_control/configuration_controller', 'softarm_control/arm_visualizer')
+"""What the shape and sine experiments need of the sim graph (no positioner: it would only take
+CPU); the visualizer so that every bag holds ``arm/markers``."""
 POSITIONING_NODES = GRAPH_NODES + ('softarm_control/positioner',)
 STEADY_WINDOW = 1.0
 """s of graph time over which ``arm/state`` must have arrived steadily before a trial starts."""
