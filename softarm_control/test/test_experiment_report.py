@@ -20,7 +20,7 @@ OFFSET = np.array([0.0, -0.1, 0.05, 0.2])  # injected steady-state error per seg
 
 
 def _write_run(path: Path, n_trials: int = 3, with_events: bool = True, interrupted: bool = False,
-               close: bool = True):
+               close: bool = True, offset: np.ndarray = OFFSET):
     from action_msgs.msg import GoalStatus, GoalStatusArray
     from softarm_msgs.msg import ArmState
     from std_msgs.msg import String
@@ -61,7 +61,7 @@ def _write_run(path: Path, n_trials: int = 3, with_events: bool = True, interrup
             tt = t0 + k / 30.0
             frac = min(1.0, (k / 30.0) / 5.0)
             state('/arm/reference', tt, goal * frac)
-            state('/arm/state', tt, goal * frac + OFFSET * (i + 1) / 2 * (frac >= 1.0))
+            state('/arm/state', tt, goal * frac + offset * (i + 1) / 2 * (frac >= 1.0))
         t = t0 + 300 / 30.0
         gs.status = 4
         w.write_message('/arm/shape/_action/status', int((wall0 + t) * 1e9), st)
@@ -179,3 +179,55 @@ def test_report_reads_a_truncated_bag_and_says_so(tmp_path: Path, capsys):
     assert [t['success'] for t in s['trials']][:2] == [True, True]     # the flushed trials
     np.testing.assert_allclose(s['trials'][0]['steady_state_error'], OFFSET / 2, atol=1e-9)
     assert 'bag TRUNCATED' in capsys.readouterr().out
+
+
+def _dark_pixels_in_axes(png: Path) -> int:
+    """Pixels of the plot area darker than mid-grey (the black and grey lines, not the red)."""
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(png)[..., :3]
+    h, w, _ = img.shape
+    inner = img[int(0.15 * h):int(0.85 * h), int(0.25 * w):int(0.9 * w)]   # inside the axes box
+    grey = (inner.max(axis=-1) < 0.55) & (np.ptp(inner, axis=-1) < 0.08)
+    return int(grey.sum())
+
+
+@pytest.mark.parametrize('base_kappa', [0.0, -2.0], ids=['straight base', 'base bent as measured in sim'])
+def test_shape_plot_draws_no_warning_and_shows_the_measured_backbone(tmp_path: Path, caplog, base_kappa):
+    """matplotlib logged "Ignoring fixed x limits to fulfill fixed data aspect" for shape plots
+    wider than tall (its logger, not Python warnings), and the measured backbone (a thin black
+    line) was hidden under the red reference."""
+    import logging
+    import warnings
+
+    from softarm_control.experiments import metrics, plots
+
+    bag = tmp_path / 'bag'
+    _write_run(bag, n_trials=1, offset=np.array([base_kappa, -0.1, 0.05, 0.2]))
+    run = metrics.load_run(bag)
+    with warnings.catch_warnings(record=True) as caught, caplog.at_level(logging.INFO, logger='matplotlib'):
+        warnings.simplefilter('always')
+        png = plots.plot_shape(run, tmp_path / 'shape.png')
+    assert [str(w.message) for w in caught] == []
+    assert [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING] == []
+    # the backbone is ~0.45 m long on a ~0.5 m wide plot: a band of several pixels along it
+    assert _dark_pixels_in_axes(png) > 1500, _dark_pixels_in_axes(png)
+
+
+def test_sine_tracking_table_has_no_steady_state_rows():
+    """sine_tracking printed a steady-state table with one row "4, 0.0, —, —" and a success
+    row "2/2 —/—" above its RMS table: a sine has no steady state and the paper no count."""
+    from softarm_control.experiments.report import table
+
+    summary = {'experiment': 'sine_tracking', 'n_trials': 2, 'n_succeeded': 2, 'mode': 'sim',
+               'scene': 'sine_tracking', 'active_segments': [4],
+               'steady_state_error_mean': None, 'steady_state_error_std': None,
+               'paper': {'citation': 'Marchese & Rus 2016, Sec. 6.2.3 and Fig. 24', 'rms_tracking_error': None},
+               'rms_tracking_error': {'exp1_w0.63': [0.02, 0.07, 0.43, 1.18], 'exp2_w0.63': [0.02, 0.07, 0.42, 0.92]},
+               'trials': [{'index': i, 'success': True, 'goal': [0.0] * 4,
+                           'condition': {'label': lab, 'segment': 3}} for i, lab in enumerate(('exp1_w0.63', 'exp2_w0.63'))],
+               'sim_time_s': 40.0, 'wall_time_s': 50.0}
+    text = table(summary)
+    assert 'steady-state' not in text and '—' not in text and 'success ' not in text
+    assert 'exp1_w0.63: segment 4: 1.18' in text and 'exp2_w0.63: segment 4: 0.92' in text
+    assert 'sine_tracking: 2/2 trials succeeded' in text and 'Fig. 24' in text

@@ -3,7 +3,7 @@
 - :func:`plot_curvature`: per active segment, κ_target (red) against κ_meas (black) over time,
   all trials overlaid (Figs. 24, 25a, 26a);
 - :func:`plot_shape`: the arm in the sagittal plane at t = 20 s after each trial's start,
-  reference (red) against measured (black) (Figs. 25b, 26b);
+  reference (red, dashed) on the measured backbone (a wide grey band) (Figs. 25b, 26b);
 - :func:`plot_positioning_configurations`: positioning, the first plan against the measured
   configuration at the end, with the ball (Fig. 27a/b);
 - :func:`plot_positioning_curvature`: positioning, κ_target against κ_meas over the first
@@ -20,6 +20,9 @@ import numpy as np
 from softarm_control.experiments.metrics import Run, Trial
 
 RED, BLACK = '#d62728', 'black'
+MEASURED_GREY = '#404040'
+MEASURED_LW = 5.0
+"""The measured backbone in the shape plot: a band wider than the reference line on it, pt."""
 
 
 def _plt():
@@ -35,6 +38,19 @@ def _title(run: Run) -> str:
     name = run.spec.name if run.spec else 'recorded goals'
     scene = run.meta.get('scene')
     return f"{name.replace('_', ' ')}" + (f' ({run.meta.get("mode", "")}, scene {scene})' if scene else '')
+
+
+def _equal_limits(ax, points: np.ndarray, min_half: float, margin: float = 0.02) -> None:
+    """Equal x and y scales with limits from the data (m): the box keeps its size, so matplotlib
+    has no limits to override (``adjustable='datalim'`` with set limits warns that it ignores them)."""
+    lo, hi = points.min(axis=0) - margin, points.max(axis=0) + margin
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    w, h = ax.get_figure().get_size_inches() * ax.get_position().size
+    # the half-ranges that fill the box at one scale and hold every point
+    scale = max(half[0] / w, half[1] / h, min_half / w)
+    ax.set_xlim(mid[0] - scale * w, mid[0] + scale * w)
+    ax.set_ylim(mid[1] - scale * h, mid[1] + scale * h)
+    ax.set_aspect('equal', adjustable='box')
 
 
 def plot_curvature(run: Run, path: Path, dpi: int = 90) -> Path | None:
@@ -93,8 +109,8 @@ def _plot_sine(run: Run, trials: list[Trial], path: Path, dpi: int, plt) -> Path
 def plot_shape(run: Run, path: Path, lengths=None, passive_lengths=None, dpi: int = 90) -> Path | None:
     """The arm in the sagittal plane at ``spec.snapshot_time`` after each trial's start.
 
-    Reference (red, from ``arm/reference``) and measured (black, from ``arm/state``) backbones
-    by Algorithm 4 (``softarm.kinematics.planar_backbone``). A trial shorter than the snapshot
+    Reference (red dashed line, from ``arm/reference``) drawn on the measured backbone (a wide
+    grey band, from ``arm/state``), both by Algorithm 4 (``softarm.kinematics.planar_backbone``). A trial shorter than the snapshot
     time is drawn at its last sample; the title gives the time used.
     """
     from softarm.arm import ArmSpec
@@ -109,27 +125,28 @@ def plot_shape(run: Run, path: Path, lengths=None, passive_lengths=None, dpi: in
     t_snap = run.spec.snapshot_time if run.spec else 20.0
     plt = _plt()
     fig, ax = plt.subplots(figsize=(4.2, 5.0))
-    used = []
+    used, drawn = [], [np.zeros((1, 2))]
     for tr in trials:
         t = min(tr.t0 + t_snap, tr.t1)
         used.append(t - tr.t0)
         km = tr.measured.at(t)
         if km is not None and km.size == L.size:
             bb = planar_backbone(km, L, passive_lengths=P)
-            ax.plot(bb[:, 0], bb[:, 1], color=BLACK, lw=1.0, alpha=0.6)
+            # a wide grey band under the reference: both stay visible where they coincide
+            ax.plot(bb[:, 0], bb[:, 1], color=MEASURED_GREY, lw=MEASURED_LW, alpha=0.7,
+                    solid_capstyle='round', zorder=2)
+            drawn.append(bb[:, :2])
         kr = tr.reference.at(t) if tr.reference is not None else None
         if kr is None:
             kr = tr.goal
         if kr is not None and kr.size == L.size:
             bb = planar_backbone(kr, L, passive_lengths=P)
-            ax.plot(bb[:, 0], bb[:, 1], color=RED, lw=1.4, alpha=0.8)
-    ax.plot([], [], color=RED, label='reference')
-    ax.plot([], [], color=BLACK, label='measured')
+            ax.plot(bb[:, 0], bb[:, 1], color=RED, lw=1.2, ls='--', zorder=3)
+            drawn.append(bb[:, :2])
+    ax.plot([], [], color=RED, lw=1.2, ls='--', label='reference')
+    ax.plot([], [], color=MEASURED_GREY, lw=MEASURED_LW, alpha=0.7, label='measured')
     ax.plot([0], [0], 'ks', ms=5)
-    ax.set_aspect('equal', adjustable='datalim')
-    lo, hi = ax.get_xlim()
-    mid, half = (lo + hi) / 2, max((hi - lo) / 2, 0.15)
-    ax.set_xlim(mid - half, mid + half)
+    _equal_limits(ax, np.vstack(drawn), min_half=0.15)
     ax.set_xlabel('x (m)')
     ax.set_ylabel('y (m)')
     ax.grid(alpha=0.3)

@@ -103,7 +103,12 @@ def _fmt(m, s) -> str:
 
 
 def table(summary: dict[str, Any]) -> str:
-    """The terminal table: measured against the paper's numbers, segment by segment."""
+    """The terminal table: measured against the paper's numbers, segment by segment.
+
+    Only the tables that mean something for the run: the steady-state table when the summary has
+    a steady-state error (shape experiments), its success row when the paper gives a success
+    count, the RMS table for sine tracking, the positioning line for positioning.
+    """
     lines = []
     name = summary.get('experiment', '?')
     bag = summary.get('bag_contents') or {}
@@ -117,7 +122,9 @@ def table(summary: dict[str, Any]) -> str:
         if mode or scene:
             head += f"  ({mode}{', scene ' + scene if scene else ''})"
         lines.append(head)
-    if 'steady_state_error_mean' in summary and name != 'positioning':
+    # the steady-state table only where there is a steady state (not for sine tracking, whose
+    # summary holds no mean: its RMS table follows)
+    if name != 'positioning' and any(m is not None for m in summary.get('steady_state_error_mean') or []):
         lines.append('steady-state curvature error, 1/m (mean ± std over succeeded trials)')
         lines.append(f"{'segment':>8}  {'goal':>6}  {'softarm':>14}  {'paper':>14}")
         mean = summary.get('steady_state_error_mean')
@@ -131,10 +138,9 @@ def table(summary: dict[str, Any]) -> str:
             p = pref.get(s)
             g = goal[s - 1] if len(goal) >= s else float('nan')
             lines.append(f'{s:>8}  {g:>6.1f}  {_fmt(m, sd):>14}  {(_fmt(*p) if p else "—"):>14}')
-        if paper:
+        if paper.get('successes') is not None:
             lines.append(f"{'success':>8}  {'':>6}  {summary.get('n_succeeded', 0):>6}/{summary.get('n_trials', 0):<7}"
                          f"  {paper.get('successes', '—'):>6}/{paper.get('trials', '—'):<7}")
-            lines.append(f"paper: {paper.get('citation', '')}")
     if 'rms_tracking_error' in summary:
         lines.append('RMS tracking error of the tracked segment, 1/m (paper: plots only, Fig. 24)')
         segs = {t['condition']['label'] if 'label' in t['condition'] else '': t['condition']['segment']
@@ -142,6 +148,8 @@ def table(summary: dict[str, Any]) -> str:
         for label, r in summary['rms_tracking_error'].items():
             seg = segs.get(label, len(r) - 1)
             lines.append(f'  {label:>14}: segment {seg + 1}: {r[seg]:.2f}')
+    if paper.get('citation') and name != 'positioning':
+        lines.append(f"paper: {paper['citation']}")
     failed = [t for t in summary.get('trials', []) if not t['success']]
     for t in failed:
         lines.append(f"  trial {t['index']}: FAILED: {t['reason']}")

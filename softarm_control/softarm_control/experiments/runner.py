@@ -22,6 +22,9 @@ of any kind (shape, sine, positioning) the same way:
   ``arm/state`` stamps are on (a simulated graph's /clock is followed; the stamps decide, not
   whether /clock's publisher has been discovered yet), so that the events and the bag's stamps
   cut the same windows;
+- the terminal: a progress bar on its own last line; every other line of the run (the bringup's,
+  rclpy's log lines, the per-trial lines) is written above it
+  (:class:`~softarm_control.experiments.terminal.ProgressLine`);
 - then everything is computed **from the bag** by :func:`~softarm_control.experiments.report.write_report`
   (what ``softarm_experiment report`` runs on any bag).
 """
@@ -248,6 +251,7 @@ class Runner:
         self.sim_time_s = 0.0
         self._session_t0: float | None = None
         self._clock_end: float | None = None  # the graph's time when the last session ended
+        self.say = lambda text: print(text, flush=True)   # a line for the user (above the progress bar)
 
     def _recorder_ready(self) -> bool:
         if self._events.get_subscription_count() == 0:
@@ -492,9 +496,8 @@ class Runner:
             ok, d, sd = v.success, v.distance, v.surface_distance
         else:
             ok, d, sd = False, math.nan, math.nan
-        print(f'[positioning]   {"success" if ok else "FAILED"}: {why}; {d * 1e3:.1f} mm from the goal, '
-              f'{sd * 1e3:.1f} mm from the ball, {sim_s:.1f} s sim, {result.get("iterations", 0)} iteration(s)',
-              flush=True)
+        self.say(f'[positioning]   {"success" if ok else "FAILED"}: {why}; {d * 1e3:.1f} mm from the goal, '
+                 f'{sd * 1e3:.1f} mm from the ball, {sim_s:.1f} s sim, {result.get("iterations", 0)} iteration(s)')
 
     def close(self) -> dict:
         self.arm.spin_for(0.3)  # let the last events reach the recorder
@@ -584,26 +587,25 @@ def run_experiment(opts: RunOptions) -> int:
     interrupted = False
     error = None
     runner = None
-    bar = None
+    progress = None
     timing = dict.fromkeys(('setup', 'graph_launch', 'graph_ready_wait', 'trials', 'returns',
                             'graph_shutdown', 'recorder_close', 'report'), 0.0)
     try:
         runner = Runner(spec, opts, context)
         timing['setup'] = time.monotonic() - wall0
-        from tqdm import tqdm
+        from softarm_control.experiments.terminal import ProgressLine
 
-        bar = tqdm(total=len(spec.items), desc=spec.name, unit='trial', disable=not opts.progress,
-                   file=sys.stderr, dynamic_ncols=True)
-
-        def status(text):
-            bar.set_postfix_str(text, refresh=True)
+        # from here on, whatever reaches stderr (bringup, rclpy logs) goes above the bar
+        progress = ProgressLine(len(spec.items), spec.name, enabled=opts.progress).__enter__()
+        runner.say = progress.write
+        status = progress.status
 
         meta = {'scene': opts.scene if not opts.attach else None, 'seed': opts.seed,
                 'real_time_factor': opts.real_time_factor if not opts.attach else None,
                 'mode': 'attach' if opts.attach else 'sim'}
         announced = False
         for session in sessions(spec, opts):
-            _run_session(runner, session, spec, opts, status, timing, bar, announced, meta)
+            _run_session(runner, session, spec, opts, status, timing, progress, announced, meta)
             announced = True
         runner.event('end', interrupted=False, sim_time_s=runner.sim_time_s)
     except KeyboardInterrupt:
@@ -624,8 +626,8 @@ def run_experiment(opts: RunOptions) -> int:
             except Exception:  # noqa: BLE001
                 pass
     finally:
-        if bar is not None:
-            bar.close()
+        if progress is not None:
+            progress.close()
         rec_stats = None
         if runner is not None:
             t = time.monotonic()
@@ -668,13 +670,13 @@ def run_experiment(opts: RunOptions) -> int:
 
 
 def _run_session(runner: Runner, session: Session, spec: ExperimentSpec, opts: RunOptions, status,
-                 timing: dict[str, float], bar, announced: bool, meta: dict[str, Any]) -> None:
+                 timing: dict[str, float], progress, announced: bool, meta: dict[str, Any]) -> None:
     """Bring up the session's graph (unless attached), wait for it, run its trials."""
     with ExitStack() as stack:
         if spec.kind == 'positioning':
             (index, target), = session.items
-            print(f'[positioning] trial {index + 1}/{len(spec.items)}: point {np.round(target.target, 3).tolist()} '
-                  f'm, ball at {np.round(target.ball_center, 3).tolist()} m', flush=True)
+            runner.say(f'[positioning] trial {index + 1}/{len(spec.items)}: point '
+                       f'{np.round(target.target, 3).tolist()} m, ball at {np.round(target.ball_center, 3).tolist()} m')
         if not opts.attach:
             status('starting the simulated graph')
             t = time.monotonic()
@@ -696,7 +698,7 @@ def _run_session(runner: Runner, session: Session, spec: ExperimentSpec, opts: R
             runner.event('trial_start', trial=index, label='', goal=list(target.target))
             runner.event('trial_end', trial=index, success=False, reason=str(exc), result={})
             runner._print_positioning(target, {}, str(exc), math.nan)
-            bar.update(1)
+            progress.update(1)
             return
         finally:
             timing['graph_ready_wait'] += time.monotonic() - t
@@ -715,7 +717,7 @@ def _run_session(runner: Runner, session: Session, spec: ExperimentSpec, opts: R
             timing['returns'] += t1 - t
             runner.run_trial(index, item, status)
             timing['trials'] += time.monotonic() - t1
-            bar.update(1)
+            progress.update(1)
         if opts.attach and active is not None:
             runner.return_straight(session.items[-1][0] + 1, active, status)  # leave the arm hanging
         runner.end_session()
