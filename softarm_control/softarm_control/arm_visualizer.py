@@ -5,7 +5,9 @@ Drawn (namespaces in brackets; geometry in :mod:`softarm_control.marker_geometry
 
 - [measured] the measured backbone from ``arm/state``: each segment's PCC arc in its colour, a
   line as wide as the segment's outer diameter, turned by the state's γ (stage angle plus the
-  estimator's plane angle), so the arm turns on screen with the stage;
+  estimator's plane angle), so the arm turns on screen with the stage (straight passive ends
+  added only when the state's lengths are the actuated arcs:
+  :func:`~softarm_control.marker_geometry.passive_for`);
 - [reference] κ_target along the trajectory from ``arm/reference``, a thin red line;
 - [goal] the configuration of the running ``arm/shape`` goal (``arm/shape/goal``, shown while
   ``arm/shape/_action/status`` has a goal accepted or executing), a thin grey line;
@@ -165,10 +167,11 @@ class ArmVisualizer(Node):
             raise MarkerInputError(f'{k.size} curvatures and {L.size} lengths for a {n}-segment arm')
         if not _finite(k, L, msg.gamma):
             raise MarkerInputError('non-finite curvature, length or gamma')
+        passive = mg.passive_for(L, self.spec.lengths, self.spec.passive_lengths)
         if topic == 'arm/state':
             self._gamma = float(msg.gamma)   # the goal is drawn in the plane the arm is in
-            return mg.measured_arm(k, L, msg.gamma, self.spec.outer_diameters, self.spec.passive_lengths)
-        return [mg.shape_line('reference', k, L, msg.gamma, mg.REFERENCE_RED, self.spec.passive_lengths)]
+            return mg.measured_arm(k, L, msg.gamma, self.spec.outer_diameters, passive)
+        return [mg.shape_line('reference', k, L, msg.gamma, mg.REFERENCE_RED, passive)]
 
     def _primitives(self) -> list[mg.Primitive]:
         out: list[mg.Primitive] = []

@@ -89,6 +89,22 @@ def segment_backbones(kappa: Sequence[float], lengths: Sequence[float], gamma: f
     return [pts[i * n:(i + 1) * n + 1] for i in range(k.size)]
 
 
+def passive_for(lengths, actuated_lengths, passive_lengths) -> np.ndarray | None:
+    """The passive lengths to draw an ``ArmState`` with, m, or None.
+
+    Its ``length`` is either each segment's actuated arc (the controller's ``arm/reference``,
+    ``state_estimator`` with ``use_passive_lengths``): the straight passive ends are added; or
+    the whole endplate-to-endplate arc (``state_estimator``'s default, the paper's L_P → 0): none
+    are, so the drawn segment ends at its measured endpoint. Whichever the lengths are nearer to.
+
+    :param lengths: (N,) the message's lengths, m.
+    :param actuated_lengths: (N,) ``ArmSpec.lengths``, m.
+    :param passive_lengths: (N,) ``ArmSpec.passive_lengths`` (total per segment), m.
+    """
+    L, A, P = (np.asarray(x, dtype=float).ravel() for x in (lengths, actuated_lengths, passive_lengths))
+    return P if np.sum(np.abs(L - A)) <= np.sum(np.abs(L - (A + P))) else None
+
+
 def measured_arm(kappa, lengths, gamma, outer_diameters, passive_lengths=None) -> list[Primitive]:
     """The measured backbone (``arm/state``): one line per segment in its colour, as wide as the
     segment's outer diameter (m), so the line is the arm's silhouette."""

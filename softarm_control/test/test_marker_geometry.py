@@ -69,3 +69,16 @@ def test_sizes_that_do_not_match_are_refused():
 
     with pytest.raises(ValueError, match='3 curvatures for 4 lengths'):
         mg.segment_backbones([1.0, 2.0, 3.0], SPEC.lengths, 0.0)
+
+
+def test_whole_segment_lengths_are_drawn_without_passive_ends_and_end_at_the_endpoints():
+    """state_estimator (by default) fits each segment endplate to endplate: its lengths are the
+    whole segments, and the drawn arm ends at the measured endpoints; the controller's reference
+    has the actuated lengths, drawn with the straight passive ends."""
+    k = np.array([-1.0, 4.8, -9.7, 19.6])
+    whole = SPEC.lengths + SPEC.passive_lengths
+    assert mg.passive_for(whole, SPEC.lengths, SPEC.passive_lengths) is None
+    np.testing.assert_array_equal(mg.passive_for(SPEC.lengths, SPEC.lengths, SPEC.passive_lengths),
+                                  SPEC.passive_lengths)
+    segs = mg.segment_backbones(k, whole, 0.4, None)
+    np.testing.assert_allclose([s[-1] for s in segs], endpoints_3d(k, whole, 0.4), atol=1e-12)

@@ -7,12 +7,15 @@
 - :func:`plot_positioning_configurations`: positioning, the first plan against the measured
   configuration at the end, with the ball (Fig. 27a/b);
 - :func:`plot_positioning_curvature`: positioning, κ_target against κ_meas over the first
-  trial (Fig. 27d).
+  trial (Fig. 27d);
+- :func:`plot_markers` / :func:`render_markers`: one frame of ``arm/markers`` (what RViz or
+  Foxglove show) drawn in 3-D by matplotlib, for machines where no viewer runs.
 
 Every plot is drawn from a :class:`~softarm_control.experiments.metrics.Run` (the bag).
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -225,3 +228,107 @@ def plot_positioning_curvature(run: Run, path: Path, dpi: int = 90) -> Path | No
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+MARKERS_TOPIC = '/arm/markers'
+_LINE_STRIP, _SPHERE, _CYLINDER, _SPHERE_LIST = 4, 2, 3, 7   # visualization_msgs/Marker types
+_ADD = 0
+
+
+def _stamp_s(m) -> float:
+    return float(m.header.stamp.sec) + 1e-9 * float(m.header.stamp.nanosec)
+
+
+def markers_at(bagdir: Path, t: float | None = None):
+    """The ``arm/markers`` message of a bag nearest to graph time ``t`` (s; None = the last one),
+    decoded by :func:`softarm_control.bag.read_messages`; None if the bag has none."""
+    from softarm_control.bag import read_messages
+
+    best, best_dt = None, math.inf
+    for msg in read_messages(bagdir, topics=[MARKERS_TOPIC]):
+        added = [m for m in msg.msg.markers if m.action == _ADD]
+        if not added:
+            continue
+        dt = 0.0 if t is None else abs(_stamp_s(added[0]) - t)
+        if dt <= best_dt:
+            best, best_dt = msg.msg, dt
+    return best
+
+
+def render_markers(markers, path: Path, title: str = '', dpi: int = 110) -> Path:
+    """One ``visualization_msgs/MarkerArray`` (``arm/markers``) drawn in 3-D by matplotlib, as a
+    viewer would show it: line strips as lines of their width, spheres and sphere lists, the
+    scene's cylinders by their axis. Frame ``arm_base`` (m), drawn with +z down (the hanging
+    arm hangs). For a figure where no RViz or Foxglove can run; the title says so."""
+    plt = _plt()
+
+    def rgba(c):
+        return (float(c.r), float(c.g), float(c.b), float(c.a))
+
+    items = []     # (kind, points (M,3), width m, colours, namespace)
+    for m in markers.markers:
+        if m.action != _ADD:
+            continue
+        if m.type in (_LINE_STRIP, _SPHERE_LIST):
+            p = np.array([[q.x, q.y, q.z] for q in m.points], dtype=float).reshape(-1, 3)
+            cols = [rgba(c) for c in m.colors] if len(m.colors) == len(p) else [rgba(m.color)] * len(p)
+            if len(p):
+                items.append(('line' if m.type == _LINE_STRIP else 'dots', p, m.scale.x, cols, m.ns))
+        elif m.type in (_SPHERE, _CYLINDER):
+            c = np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
+            if m.type == _SPHERE:
+                items.append(('dots', c[None], m.scale.x, [rgba(m.color)], m.ns))
+            else:
+                q = m.pose.orientation
+                # the cylinder's axis: the marker's +z turned by its orientation
+                axis = np.array([2 * (q.x * q.z + q.w * q.y), 2 * (q.y * q.z - q.w * q.x), 1 - 2 * (q.x ** 2 + q.y ** 2)])
+                ends = np.array([c - 0.5 * m.scale.z * axis, c + 0.5 * m.scale.z * axis])
+                items.append(('line', ends, m.scale.x, [rgba(m.color)] * 2, m.ns))
+    pts = np.vstack([np.zeros((1, 3))] + [it[1] for it in items])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, half = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.1) + 0.03
+    fig = plt.figure(figsize=(5.2, 5.6))
+    ax = fig.add_subplot(projection='3d')
+    # a width in m as points: the cube's edge (2 half) spans about half the figure's height
+    pt_per_m = 0.5 * 5.6 * 72.0 / (2 * half)
+    handles = {}
+    for kind, p, width, cols, ns in items:
+        if kind == 'line':
+            h, = ax.plot(p[:, 0], p[:, 1], p[:, 2], color=cols[0], lw=max(0.8, width * pt_per_m),
+                         solid_capstyle='round')
+        else:
+            h = ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=(width * pt_per_m) ** 2, c=cols, depthshade=False)
+        handles.setdefault(ns, (kind, cols[0]))
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] + half, mid[2] - half)      # +z down: the hanging arm hangs
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel('x (m)')
+    ax.set_ylabel('y (m)')
+    ax.set_zlabel('z (m), down')
+    ax.view_init(elev=12, azim=-60)
+    from matplotlib.lines import Line2D
+
+    ax.legend([Line2D([], [], color=c, lw=3) if k == 'line' else
+               Line2D([], [], color=c, marker='o', ls='', ms=6) for k, c in handles.values()],
+              list(handles), loc='upper left', fontsize=7)
+    ax.set_title(title, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def plot_markers(run: Run, bagdir: Path, path: Path, dpi: int = 110) -> Path | None:
+    """The ``arm/markers`` frame at the shape plot's time of the first trial, rendered in 3-D by
+    :func:`render_markers`; None if the bag has no markers."""
+    trial = next((t for t in run.trials if t.measured is not None and t.measured.t.size), None)
+    t_snap = run.spec.snapshot_time if run.spec else 20.0
+    t = None if trial is None else min(trial.t0 + t_snap, trial.t1)
+    markers = markers_at(bagdir, t)
+    if markers is None:
+        return None
+    when = '' if t is None else f' at t = {t:.1f} s'
+    return render_markers(markers, path, dpi=dpi, title=(
+        f'{_title(run)}: arm/markers{when}\nrendered from the bag by softarm\'s matplotlib '
+        '(not a viewer screenshot)'))

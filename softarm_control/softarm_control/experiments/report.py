@@ -40,6 +40,9 @@ def write_report(bagdir: Path, out: Path, wall_time_s: float | None = None,
         p = fn(run, out / f'{name}_{suffix}.png')
         if p is not None:
             pngs.append(str(p))
+    p = plots.plot_markers(run, Path(bagdir), out / f'{name}_markers.png')   # bags with arm/markers
+    if p is not None:
+        pngs.append(str(p))
     summary['plots'] = pngs
     write_summary(summary, out)
     _write_csv(summary, out / 'trials.csv')
