@@ -7,7 +7,8 @@ Drawn (namespaces in brackets; geometry in :mod:`softarm_control.marker_geometry
   line as wide as the segment's outer diameter, turned by the state's γ (stage angle plus the
   estimator's plane angle), so the arm turns on screen with the stage (straight passive ends
   added only when the state's lengths are the actuated arcs:
-  :func:`~softarm_control.marker_geometry.passive_for`);
+  :func:`~softarm_control.marker_geometry.passive_for`); a state marked not valid leaves the
+  last valid one drawn;
 - [reference] κ_target along the trajectory from ``arm/reference``, a thin red line;
 - [goal] the configuration of the running ``arm/shape`` goal (``arm/shape/goal``, shown while
   ``arm/shape/_action/status`` has a goal accepted or executing), a thin grey line;
@@ -107,7 +108,7 @@ class ArmVisualizer(Node):
         self.params = declare(self, VisualizerParams)
         self.spec = ArmSpec.from_yaml(self.params.arm_file) if self.params.arm_file else ArmSpec.default()
         self._raw: dict[str, bytes] = {}          # topic -> newest serialized message
-        self._decoded: dict[str, object] = {}     # topic -> last message that drew
+        self._decoded: dict[str, list] = {}       # topic -> primitives of its last good message
         self._gamma = 0.0                         # rad, of the newest measured state
         self._shape_running = False
         self._point_running = False
@@ -168,6 +169,8 @@ class ArmVisualizer(Node):
         if not _finite(k, L, msg.gamma):
             raise MarkerInputError('non-finite curvature, length or gamma')
         passive = mg.passive_for(L, self.spec.lengths, self.spec.passive_lengths)
+        if topic == 'arm/state' and not msg.valid:
+            return self._decoded.get(topic, [])   # not estimated this frame: the last shape stays
         if topic == 'arm/state':
             self._gamma = float(msg.gamma)   # the goal is drawn in the plane the arm is in
             return mg.measured_arm(k, L, msg.gamma, self.spec.outer_diameters, passive)

@@ -205,3 +205,19 @@ def test_scene_markers_are_passed_on(graph):
     ball = _by_ns(out, 'scene')[0]
     assert ball.type == ball.SPHERE and ball.scale.x == pytest.approx(0.04)
     assert (ball.pose.position.x, ball.pose.position.z) == pytest.approx((0.07, 0.44))
+
+
+def test_a_state_marked_not_valid_leaves_the_last_valid_shape(graph):
+    from softarm_msgs.msg import ArmState
+
+    p_state = graph.publisher(ArmState, 'arm/state', qos_profile_sensor_data)
+    p_state.publish(_state([1.0, 2.0, 3.0, 4.0]))
+    tip = _by_ns(graph.next_markers(lambda a: _by_ns(a, 'measured')), 'measured')[-1].points[-1]
+    held = _state([0.0, 0.0, 0.0, 0.0])
+    held.valid = False
+    p_state.publish(held)
+    # (one callback per spin_once: the message is seen arrive, then taken by a publish)
+    graph.spin_until(lambda: 'arm/state' in graph.viz._raw)
+    graph.spin_until(lambda: 'arm/state' not in graph.viz._raw)
+    later = graph.next_markers(lambda a: _by_ns(a, 'measured'))
+    assert _by_ns(later, 'measured')[-1].points[-1] == tip and not graph.viz.rejected
