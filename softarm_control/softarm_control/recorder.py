@@ -56,6 +56,10 @@ DEFAULT_TOPICS: tuple[str, ...] = (
     'stage/rotate/_action/feedback', 'stage/rotate/_action/status',
     'stage/linear_state', 'stage/force', 'sim/pipe_truth',       # the pipe insertion's (sim_hardware --scene pipe)
     'stage/translate/_action/feedback', 'stage/translate/_action/status',
+    # the actions' plain goal and result copies (softarm_ros.actions): decodable by every reader
+    'arm/shape/goal', 'arm/shape/result', 'arm/move_to_point/goal', 'arm/move_to_point/result',
+    'stage/rotate/goal', 'stage/rotate/result', 'stage/translate/goal', 'stage/translate/result',
+    'arm/markers', 'scene/markers',
 )
 """Topics recorded by default (relative names resolve in the recorder's namespace)."""
 
@@ -91,7 +95,10 @@ def import_message_type(type_name: str):
         return getattr(mod, name)
     base, _, part = name.rpartition('_')
     if kind == 'action' and hasattr(mod, base):
-        impl = getattr(getattr(mod, base), 'Impl')
+        action = getattr(mod, base)
+        if part in ('Goal', 'Result', 'Feedback'):
+            return getattr(action, part)
+        impl = getattr(action, 'Impl')
         if hasattr(impl, part):
             return getattr(impl, part)
     raise ImportError(f'{type_name}: no such type in {pkg}.{kind}')

@@ -3,16 +3,19 @@
 - :func:`plot_curvature`: per active segment, κ_target (red) against κ_meas (black) over time,
   all trials overlaid (Figs. 24, 25a, 26a);
 - :func:`plot_shape`: the arm in the sagittal plane at t = 20 s after each trial's start,
-  reference (red) against measured (black) (Figs. 25b, 26b);
+  reference (red, dashed) on the measured backbone (a wide grey band) (Figs. 25b, 26b);
 - :func:`plot_positioning_configurations`: positioning, the first and second plans against the
   measured configurations at their ends, with the ball (Fig. 27a/b);
 - :func:`plot_positioning_curvature`: positioning, κ_target against κ_meas over the first
-  trial (Fig. 27d).
+  trial (Fig. 27d);
+- :func:`plot_markers` / :func:`render_markers`: one frame of ``arm/markers`` (what RViz or
+  Foxglove show) drawn in 3-D by matplotlib, for machines where no viewer runs.
 
 Every plot is drawn from a :class:`~softarm_control.experiments.metrics.Run` (the bag).
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +23,9 @@ import numpy as np
 from softarm_control.experiments.metrics import Run, Trial
 
 RED, BLACK = '#d62728', 'black'
+MEASURED_GREY = '#404040'
+MEASURED_LW = 5.0
+"""The measured backbone in the shape plot: a band wider than the reference line on it, pt."""
 
 
 def _plt():
@@ -35,6 +41,19 @@ def _title(run: Run) -> str:
     name = run.spec.name if run.spec else 'recorded goals'
     scene = run.meta.get('scene')
     return f"{name.replace('_', ' ')}" + (f' ({run.meta.get("mode", "")}, scene {scene})' if scene else '')
+
+
+def _equal_limits(ax, points: np.ndarray, min_half: float, margin: float = 0.02) -> None:
+    """Equal x and y scales with limits from the data (m): the box keeps its size, so matplotlib
+    has no limits to override (``adjustable='datalim'`` with set limits warns that it ignores them)."""
+    lo, hi = points.min(axis=0) - margin, points.max(axis=0) + margin
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    w, h = ax.get_figure().get_size_inches() * ax.get_position().size
+    # the half-ranges that fill the box at one scale and hold every point
+    scale = max(half[0] / w, half[1] / h, min_half / w)
+    ax.set_xlim(mid[0] - scale * w, mid[0] + scale * w)
+    ax.set_ylim(mid[1] - scale * h, mid[1] + scale * h)
+    ax.set_aspect('equal', adjustable='box')
 
 
 def plot_curvature(run: Run, path: Path, dpi: int = 90) -> Path | None:
@@ -93,8 +112,8 @@ def _plot_sine(run: Run, trials: list[Trial], path: Path, dpi: int, plt) -> Path
 def plot_shape(run: Run, path: Path, lengths=None, passive_lengths=None, dpi: int = 90) -> Path | None:
     """The arm in the sagittal plane at ``spec.snapshot_time`` after each trial's start.
 
-    Reference (red, from ``arm/reference``) and measured (black, from ``arm/state``) backbones
-    by Algorithm 4 (``softarm.kinematics.planar_backbone``). A trial shorter than the snapshot
+    Reference (red dashed line, from ``arm/reference``) drawn on the measured backbone (a wide
+    grey band, from ``arm/state``), both by Algorithm 4 (``softarm.kinematics.planar_backbone``). A trial shorter than the snapshot
     time is drawn at its last sample; the title gives the time used.
     """
     from softarm.arm import ArmSpec
@@ -109,27 +128,28 @@ def plot_shape(run: Run, path: Path, lengths=None, passive_lengths=None, dpi: in
     t_snap = run.spec.snapshot_time if run.spec else 20.0
     plt = _plt()
     fig, ax = plt.subplots(figsize=(4.2, 5.0))
-    used = []
+    used, drawn = [], [np.zeros((1, 2))]
     for tr in trials:
         t = min(tr.t0 + t_snap, tr.t1)
         used.append(t - tr.t0)
         km = tr.measured.at(t)
         if km is not None and km.size == L.size:
             bb = planar_backbone(km, L, passive_lengths=P)
-            ax.plot(bb[:, 0], bb[:, 1], color=BLACK, lw=1.0, alpha=0.6)
+            # a wide grey band under the reference: both stay visible where they coincide
+            ax.plot(bb[:, 0], bb[:, 1], color=MEASURED_GREY, lw=MEASURED_LW, alpha=0.7,
+                    solid_capstyle='round', zorder=2)
+            drawn.append(bb[:, :2])
         kr = tr.reference.at(t) if tr.reference is not None else None
         if kr is None:
             kr = tr.goal
         if kr is not None and kr.size == L.size:
             bb = planar_backbone(kr, L, passive_lengths=P)
-            ax.plot(bb[:, 0], bb[:, 1], color=RED, lw=1.4, alpha=0.8)
-    ax.plot([], [], color=RED, label='reference')
-    ax.plot([], [], color=BLACK, label='measured')
+            ax.plot(bb[:, 0], bb[:, 1], color=RED, lw=1.2, ls='--', zorder=3)
+            drawn.append(bb[:, :2])
+    ax.plot([], [], color=RED, lw=1.2, ls='--', label='reference')
+    ax.plot([], [], color=MEASURED_GREY, lw=MEASURED_LW, alpha=0.7, label='measured')
     ax.plot([0], [0], 'ks', ms=5)
-    ax.set_aspect('equal', adjustable='datalim')
-    lo, hi = ax.get_xlim()
-    mid, half = (lo + hi) / 2, max((hi - lo) / 2, 0.15)
-    ax.set_xlim(mid - half, mid + half)
+    _equal_limits(ax, np.vstack(drawn), min_half=0.15)
     ax.set_xlabel('x (m)')
     ax.set_ylabel('y (m)')
     ax.grid(alpha=0.3)
@@ -217,3 +237,107 @@ def plot_positioning_curvature(run: Run, path: Path, dpi: int = 90) -> Path | No
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+MARKERS_TOPIC = '/arm/markers'
+_LINE_STRIP, _SPHERE, _CYLINDER, _SPHERE_LIST = 4, 2, 3, 7   # visualization_msgs/Marker types
+_ADD = 0
+
+
+def _stamp_s(m) -> float:
+    return float(m.header.stamp.sec) + 1e-9 * float(m.header.stamp.nanosec)
+
+
+def markers_at(bagdir: Path, t: float | None = None):
+    """The ``arm/markers`` message of a bag nearest to graph time ``t`` (s; None = the last one),
+    decoded by :func:`softarm_control.bag.read_messages`; None if the bag has none."""
+    from softarm_control.bag import read_messages
+
+    best, best_dt = None, math.inf
+    for msg in read_messages(bagdir, topics=[MARKERS_TOPIC]):
+        added = [m for m in msg.msg.markers if m.action == _ADD]
+        if not added:
+            continue
+        dt = 0.0 if t is None else abs(_stamp_s(added[0]) - t)
+        if dt <= best_dt:
+            best, best_dt = msg.msg, dt
+    return best
+
+
+def render_markers(markers, path: Path, title: str = '', dpi: int = 110) -> Path:
+    """One ``visualization_msgs/MarkerArray`` (``arm/markers``) drawn in 3-D by matplotlib, as a
+    viewer would show it: line strips as lines of their width, spheres and sphere lists, the
+    scene's cylinders by their axis. Frame ``arm_base`` (m), drawn with +z down (the hanging
+    arm hangs). For a figure where no RViz or Foxglove can run; the title says so."""
+    plt = _plt()
+
+    def rgba(c):
+        return (float(c.r), float(c.g), float(c.b), float(c.a))
+
+    items = []     # (kind, points (M,3), width m, colours, namespace)
+    for m in markers.markers:
+        if m.action != _ADD:
+            continue
+        if m.type in (_LINE_STRIP, _SPHERE_LIST):
+            p = np.array([[q.x, q.y, q.z] for q in m.points], dtype=float).reshape(-1, 3)
+            cols = [rgba(c) for c in m.colors] if len(m.colors) == len(p) else [rgba(m.color)] * len(p)
+            if len(p):
+                items.append(('line' if m.type == _LINE_STRIP else 'dots', p, m.scale.x, cols, m.ns))
+        elif m.type in (_SPHERE, _CYLINDER):
+            c = np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])
+            if m.type == _SPHERE:
+                items.append(('dots', c[None], m.scale.x, [rgba(m.color)], m.ns))
+            else:
+                q = m.pose.orientation
+                # the cylinder's axis: the marker's +z turned by its orientation
+                axis = np.array([2 * (q.x * q.z + q.w * q.y), 2 * (q.y * q.z - q.w * q.x), 1 - 2 * (q.x ** 2 + q.y ** 2)])
+                ends = np.array([c - 0.5 * m.scale.z * axis, c + 0.5 * m.scale.z * axis])
+                items.append(('line', ends, m.scale.x, [rgba(m.color)] * 2, m.ns))
+    pts = np.vstack([np.zeros((1, 3))] + [it[1] for it in items])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, half = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.1) + 0.03
+    fig = plt.figure(figsize=(5.2, 5.6))
+    ax = fig.add_subplot(projection='3d')
+    # a width in m as points: the cube's edge (2 half) spans about half the figure's height
+    pt_per_m = 0.5 * 5.6 * 72.0 / (2 * half)
+    handles = {}
+    for kind, p, width, cols, ns in items:
+        if kind == 'line':
+            h, = ax.plot(p[:, 0], p[:, 1], p[:, 2], color=cols[0], lw=max(0.8, width * pt_per_m),
+                         solid_capstyle='round')
+        else:
+            h = ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=(width * pt_per_m) ** 2, c=cols, depthshade=False)
+        handles.setdefault(ns, (kind, cols[0]))
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] + half, mid[2] - half)      # +z down: the hanging arm hangs
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel('x (m)')
+    ax.set_ylabel('y (m)')
+    ax.set_zlabel('z (m), down')
+    ax.view_init(elev=12, azim=-60)
+    from matplotlib.lines import Line2D
+
+    ax.legend([Line2D([], [], color=c, lw=3) if k == 'line' else
+               Line2D([], [], color=c, marker='o', ls='', ms=6) for k, c in handles.values()],
+              list(handles), loc='upper left', fontsize=7)
+    ax.set_title(title, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def plot_markers(run: Run, bagdir: Path, path: Path, dpi: int = 110) -> Path | None:
+    """The ``arm/markers`` frame at the shape plot's time of the first trial, rendered in 3-D by
+    :func:`render_markers`; None if the bag has no markers."""
+    trial = next((t for t in run.trials if t.measured is not None and t.measured.t.size), None)
+    t_snap = run.spec.snapshot_time if run.spec else 20.0
+    t = None if trial is None else min(trial.t0 + t_snap, trial.t1)
+    markers = markers_at(bagdir, t)
+    if markers is None:
+        return None
+    when = '' if t is None else f' at t = {t:.1f} s'
+    return render_markers(markers, path, dpi=dpi, title=(
+        f'{_title(run)}: arm/markers{when}\nrendered from the bag by softarm\'s matplotlib '
+        '(not a viewer screenshot)'))
