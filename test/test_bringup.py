@@ -22,6 +22,21 @@ def test_config_modes_resolve_and_overrides_apply():
     assert {'softarm_drivers/jrk_driver', 'softarm_drivers/rotary_stage'} <= {n.spec for n in hw.nodes}
 
 
+def test_the_positioner_plans_with_the_scene_s_gravity():
+    """A kinematic scene carries no weight: a positioner planning against gravity would predict a
+    sag that never comes and refuse reachable targets."""
+    def gravity(**kw):
+        cfg = GraphConfig.load(None, 'sim', **kw)
+        return cfg.parameters['positioner']['ros__parameters']['gravity']
+
+    assert gravity(scene='kinematic') == 0.0
+    assert gravity(scene='hanging') == pytest.approx(9.80665)
+    assert gravity() == pytest.approx(9.80665)       # the default scene hangs
+    assert gravity(scene='kinematic', overrides={'positioner': {'gravity': 1.5}}) == 1.5
+    hw = GraphConfig.load(None, 'hardware')
+    assert 'gravity' not in hw.parameters.get('positioner', {}).get('ros__parameters', {})
+
+
 def test_bad_configs_name_the_problem(tmp_path):
     with pytest.raises(BringupError, match="unknown mode 'moon'"):
         GraphConfig.load(None, 'moon')

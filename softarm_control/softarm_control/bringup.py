@@ -305,6 +305,12 @@ class GraphConfig:
             params.setdefault('sim_hardware', {'ros__parameters': {}})
             params['sim_hardware']['ros__parameters']['scene'] = scene
         names = [e.executable for e in nodes]      # each node is named after its executable
+        gravity = _scene_gravity(params.get('sim_hardware', {}).get('ros__parameters', {}).get('scene'))
+        if gravity is not None and 'positioner' in names and 'sim_hardware' in names:
+            # the positioner plans against the weight the simulated arm carries (none in a
+            # kinematic scene); a value in the config or on the command line wins
+            params.setdefault('positioner', {'ros__parameters': {}})
+            params['positioner']['ros__parameters'].setdefault('gravity', gravity)
         for node, values in (overrides or {}).items():
             if node not in names and node != '/**':
                 # a typo (jrk_drivr.port) would otherwise be dropped and the default port opened
@@ -421,6 +427,19 @@ class ProcessGraph:
                 os.killpg(p.pid, signal.SIGKILL)
             p.wait()
         return {k: p.returncode for k, p in self.procs.items()}
+
+
+def _scene_gravity(scene: str | None) -> float | None:
+    """The gravity a simulator scene applies to the arm, m/s² (0 for ``mechanics.mode: kinematic``);
+    ``None`` without a scene or when it cannot be read (``sim_hardware`` then says why)."""
+    if not scene:
+        return None
+    try:
+        from softarm_sim.models.scene import SceneError, load_scene
+        mech = load_scene(str(scene)).mechanics
+    except (ImportError, SceneError, OSError):
+        return None
+    return 0.0 if mech.mode == 'kinematic' else float(mech.gravity)
 
 
 @contextlib.contextmanager

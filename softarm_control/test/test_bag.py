@@ -191,8 +191,10 @@ def _one_of_each_recorded_type():
     from action_msgs.msg import GoalStatus, GoalStatusArray
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import Point
-    from softarm_msgs.action import MoveToPoint, RotateStage, ShapeTarget
-    from softarm_msgs.msg import CylinderCommand, CylinderState, SegmentEndpoints, StageState
+    from geometry_msgs.msg import WrenchStamped
+    from softarm_msgs.action import MoveToPoint, RotateStage, ShapeTarget, TranslateStage
+    from softarm_msgs.msg import (CylinderCommand, CylinderState, LinearStageState, PipeTruth, SegmentEndpoints,
+                                  StageState)
     from visualization_msgs.msg import Marker, MarkerArray
 
     from softarm_control.arm_visualizer import to_marker
@@ -210,14 +212,19 @@ def _one_of_each_recorded_type():
            ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DiagnosticArray(status=[DiagnosticStatus(
                name='x: y', values=[KeyValue(key='k', value='v')])])),
            ('/arm/markers', 'visualization_msgs/msg/MarkerArray', MarkerArray(markers=[line, ball])),
-           ('/scene/markers', 'visualization_msgs/msg/MarkerArray', MarkerArray(markers=[ball]))]
+           ('/scene/markers', 'visualization_msgs/msg/MarkerArray', MarkerArray(markers=[ball])),
+           ('/stage/linear_state', 'softarm_msgs/msg/LinearStageState', LinearStageState(position=0.1)),
+           ('/stage/force', 'geometry_msgs/msg/WrenchStamped', WrenchStamped()),
+           ('/sim/pipe_truth', 'softarm_msgs/msg/PipeTruth', PipeTruth())]
     for name, action, goal, result, fb in (
             ('arm/shape', 'ShapeTarget', ShapeTarget.Goal(curvature=[1.0] * 4), ShapeTarget.Result(success=True),
              ShapeTarget.Impl.FeedbackMessage()),
             ('arm/move_to_point', 'MoveToPoint', MoveToPoint.Goal(target=Point(x=0.07)),
              MoveToPoint.Result(reached=Point(x=0.069)), MoveToPoint.Impl.FeedbackMessage()),
             ('stage/rotate', 'RotateStage', RotateStage.Goal(angle=0.5), RotateStage.Result(angle=0.5),
-             RotateStage.Impl.FeedbackMessage())):
+             RotateStage.Impl.FeedbackMessage()),
+            ('stage/translate', 'TranslateStage', TranslateStage.Goal(position=0.2),
+             TranslateStage.Result(position=0.2), TranslateStage.Impl.FeedbackMessage())):
         out += [(f'/{name}/goal', f'softarm_msgs/action/{action}_Goal', goal),
                 (f'/{name}/result', f'softarm_msgs/action/{action}_Result', result),
                 (f'/{name}/_action/status', 'action_msgs/msg/GoalStatusArray',

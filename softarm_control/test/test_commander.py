@@ -261,7 +261,8 @@ def sim_graph(rclpy_context, tmp_path):
              state_estimator.make_node(context=rclpy_context, parameter_overrides=sim_time),
              configuration_controller.make_node(context=rclpy_context, parameter_overrides=sim_time),
              positioner.make_node(context=rclpy_context, parameter_overrides=[
-                 *sim_time, Parameter('tolerance', value=0.002)])]
+                 *sim_time, Parameter('tolerance', value=0.002),
+                 Parameter('gravity', value=0.0)])]     # the kinematic scene carries no weight
     executor = MultiThreadedExecutor(context=rclpy_context)
     for n in nodes:
         executor.add_node(n)
