@@ -285,8 +285,12 @@ def test_fresh_frames_after_a_two_second_dropout_are_taken(peer):
         n_ref = len(peer.references)
     peer.frame(3)                        # asserts each state is taken
     assert sum(peer.ctrl.stamps.refused.values()) == 0
-    with peer.lock:
-        assert len(peer.references) >= n_ref + 3
+
+    def stepped():     # a state is judged before its cycle's reference is published
+        with peer.lock:
+            return len(peer.references) >= n_ref + 3
+
+    wait_for(stepped, timeout=5.0, what='a reference for each of the 3 states')
     assert peer.running(gh)
     # but a frame 2 s ahead of the clock is not
     assert peer.state(stamp=peer.now() + 2.0) == 'ahead'
