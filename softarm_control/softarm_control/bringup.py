@@ -249,6 +249,26 @@ def _substitute(value: Any, run_dir: Path | None) -> Any:
     return value
 
 
+def scene_gravity(scene: str | None) -> float | None:
+    """Gravity of a simulator scene (name or file), m/s²: 0 for ``mechanics.mode: kinematic``;
+    None when there is no scene or it cannot be read (the positioner keeps its default)."""
+    if not scene:
+        return None
+    from softarm_ros.paths import share_dir
+
+    path = Path(scene)
+    if path.suffix not in ('.yaml', '.yml'):
+        share = share_dir('softarm_sim')
+        if share is None:
+            return None
+        path = share / 'scenes' / f'{scene}.yaml'
+    try:
+        mech = (yaml.safe_load(path.read_text()) or {}).get('mechanics') or {}
+    except (OSError, yaml.YAMLError, AttributeError):
+        return None
+    return 0.0 if mech.get('mode') == 'kinematic' else float(mech.get('gravity', 9.80665))
+
+
 @dataclass
 class GraphConfig:
     """A mode's node list and the parameters file content for all nodes."""
@@ -295,6 +315,11 @@ class GraphConfig:
             params.setdefault('sim_hardware', {'ros__parameters': {}})
             params['sim_hardware']['ros__parameters']['scene'] = scene
         names = [e.executable for e in nodes]      # each node is named after its executable
+        gravity = scene_gravity(params.get('sim_hardware', {}).get('ros__parameters', {}).get('scene'))
+        if 'positioner' in names and gravity is not None:
+            # the positioner plans against the gravity the simulated arm has
+            params.setdefault('positioner', {'ros__parameters': {}})
+            params['positioner']['ros__parameters'].setdefault('gravity', gravity)
         for node, values in (overrides or {}).items():
             if node not in names and node != '/**':
                 # a typo (jrk_drivr.port) would otherwise be dropped and the default port opened

@@ -258,8 +258,9 @@ def sim_graph(rclpy_context, tmp_path):
                  Parameter('scene', value=str(path)), Parameter('lockstep', value=True)]),
              state_estimator.make_node(context=rclpy_context, parameter_overrides=sim_time),
              configuration_controller.make_node(context=rclpy_context, parameter_overrides=sim_time),
+             # the kinematic scene has no gravity: the positioner plans for none
              positioner.make_node(context=rclpy_context, parameter_overrides=[
-                 *sim_time, Parameter('tolerance', value=0.002)])]
+                 *sim_time, Parameter('tolerance', value=0.002), Parameter('gravity', value=0.0)])]
     executor = MultiThreadedExecutor(context=rclpy_context)
     for n in nodes:
         executor.add_node(n)
