@@ -491,7 +491,13 @@ def _limited(goal_xy, kappa_meas, lengths, kappa_bounds, limits: ArmLimits, kapp
         km[0] = base
         plan = plan_shape(goal_xy, km, lengths, (lo, hi), kappa_init)
         if not plan.success:
-            break
+            # the nearest reachable shape sags the base too: follow it, so that the miss
+            # reported is the one with the base the arm will have
+            new_base = limits.sagged_base(plan.kappa, lengths) + bias if predict_sag else base
+            if abs(new_base - base) < 0.02:
+                break
+            base = new_base
+            continue
         ratios = limits.fill_ratios(plan.kappa, lengths)
         over = np.flatnonzero(ratios > limits.max_fill_ratio)
         new_base = limits.sagged_base(plan.kappa, lengths) + bias if predict_sag else base
