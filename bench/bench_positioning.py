@@ -15,7 +15,7 @@ action's message starts with ``unreachable``) are listed with their reasons; the
 statistics are over the goals not refused.
 
 ``scripts/run.sh python bench/bench_positioning.py --scene kinematic --targets 20 --fraction 0.8``
-writes ``bench/results/positioning_<scene>.json`` (``--name SUFFIX``: ``..._SUFFIX.json``).
+writes ``bench/results/positioning_targets_<scene>.json`` (``--name SUFFIX``: ``..._SUFFIX.json``).
 """
 from __future__ import annotations
 
@@ -158,7 +158,7 @@ def main(argv=None) -> int:
         print('refused:', m)
     for m in out['summary']['misses']:
         print('miss:', m)
-    path = write_result(f'positioning_{a.scene}' + (f'_{a.name}' if a.name else ''), out)
+    path = write_result(f'positioning_targets_{a.scene}' + (f'_{a.name}' if a.name else ''), out)
     print(f'-> {path}')
     return 0
 
