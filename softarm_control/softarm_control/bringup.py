@@ -259,6 +259,26 @@ def _substitute(value: Any, run_dir: Path | None) -> Any:
     return value
 
 
+def scene_gravity(scene: str | None) -> float | None:
+    """Gravity of a simulator scene (name or file), m/s²: 0 for ``mechanics.mode: kinematic``;
+    None when there is no scene or it cannot be read (the positioner keeps its default)."""
+    if not scene:
+        return None
+    from softarm_ros.paths import share_dir
+
+    path = Path(scene)
+    if path.suffix not in ('.yaml', '.yml'):
+        share = share_dir('softarm_sim')
+        if share is None:
+            return None
+        path = share / 'scenes' / f'{scene}.yaml'
+    try:
+        mech = (yaml.safe_load(path.read_text()) or {}).get('mechanics') or {}
+    except (OSError, yaml.YAMLError, AttributeError):
+        return None
+    return 0.0 if mech.get('mode') == 'kinematic' else float(mech.get('gravity', 9.80665))
+
+
 @dataclass
 class GraphConfig:
     """A mode's node list and the parameters file content for all nodes."""
@@ -305,10 +325,9 @@ class GraphConfig:
             params.setdefault('sim_hardware', {'ros__parameters': {}})
             params['sim_hardware']['ros__parameters']['scene'] = scene
         names = [e.executable for e in nodes]      # each node is named after its executable
-        gravity = _scene_gravity(params.get('sim_hardware', {}).get('ros__parameters', {}).get('scene'))
-        if gravity is not None and 'positioner' in names and 'sim_hardware' in names:
-            # the positioner plans against the weight the simulated arm carries (none in a
-            # kinematic scene); a value in the config or on the command line wins
+        gravity = scene_gravity(params.get('sim_hardware', {}).get('ros__parameters', {}).get('scene'))
+        if 'positioner' in names and 'sim_hardware' in names and gravity is not None:
+            # the positioner plans against the gravity the simulated arm has
             params.setdefault('positioner', {'ros__parameters': {}})
             params['positioner']['ros__parameters'].setdefault('gravity', gravity)
         for node, values in (overrides or {}).items():
@@ -427,19 +446,6 @@ class ProcessGraph:
                 os.killpg(p.pid, signal.SIGKILL)
             p.wait()
         return {k: p.returncode for k, p in self.procs.items()}
-
-
-def _scene_gravity(scene: str | None) -> float | None:
-    """The gravity a simulator scene applies to the arm, m/s² (0 for ``mechanics.mode: kinematic``);
-    ``None`` without a scene or when it cannot be read (``sim_hardware`` then says why)."""
-    if not scene:
-        return None
-    try:
-        from softarm_sim.models.scene import SceneError, load_scene
-        mech = load_scene(str(scene)).mechanics
-    except (ImportError, SceneError, OSError):
-        return None
-    return 0.0 if mech.mode == 'kinematic' else float(mech.gravity)
 
 
 @contextlib.contextmanager
