@@ -132,7 +132,9 @@ class ProcessGroup:
     procs: list[ManagedProcess] = field(default_factory=list)
 
     def start(self, cmd: list[str], name: str | None = None, env: dict | None = None,
-              cwd: Path | None = None) -> ManagedProcess:
+              cwd: Path | None = None, sigint_ignored: bool = False) -> ManagedProcess:
+        """Start ``cmd`` in a session of its own, its output in ``log_dir``; ``sigint_ignored``
+        starts it the way a shell starts a background job (SIGINT ignored, inherited)."""
         name = name or Path(cmd[0]).name
         log_path = self.log_dir / f'{name}-{len(self.procs)}.log'
         full_env = dict(os.environ)
@@ -141,8 +143,10 @@ class ProcessGroup:
         if env:
             full_env.update(env)
         fh = open(log_path, 'wb')
-        popen = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=full_env,
-                                 cwd=cwd, start_new_session=True)
+        disposition = signal.SIG_IGN if sigint_ignored else signal.SIG_DFL
+        popen = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=full_env, cwd=cwd,
+                                 start_new_session=True,
+                                 preexec_fn=lambda: signal.signal(signal.SIGINT, disposition))
         fh.close()
         proc = ManagedProcess(name, popen, log_path)
         self.procs.append(proc)

@@ -21,8 +21,8 @@ SUMMARY_FIELDS = ('experiment', 'trials', 'steady_state_error_mean', 'steady_sta
                   'sim_time_s', 'wall_time_s')
 
 
-def _experiment(processes, executable, *args, name='softarm_experiment'):
-    return processes.start([str(executable('softarm_control', 'softarm_experiment')), *args], name=name)
+def _experiment(processes, executable, *args, name='softarm_experiment', **kw):
+    return processes.start([str(executable('softarm_control', 'softarm_experiment')), *args], name=name, **kw)
 
 
 def test_s_shape_end_to_end_then_report(processes, executable, tmp_path: Path):
@@ -93,9 +93,10 @@ def test_s_shape_end_to_end_then_report(processes, executable, tmp_path: Path):
 
 
 def test_ctrl_c_keeps_bag_and_partial_summary(processes, executable, tmp_path: Path):
+    """Started as a shell starts a background job (SIGINT ignored), a SIGINT still stops it."""
     out = tmp_path / 'run'
     proc = _experiment(processes, executable, 'c_shape', '--trials', '5', '--scene', 'kinematic',
-                       '--real-time-factor', '2', '--out', str(out))
+                       '--real-time-factor', '2', '--out', str(out), sigint_ignored=True)
     proc.wait_for_output(r'1/5', timeout=120)  # the progress bar: one trial done
     rc = processes.stop(proc, sig=signal.SIGINT, timeout=60)
     assert rc == 130, proc.output()[-3000:]

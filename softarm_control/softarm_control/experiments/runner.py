@@ -33,6 +33,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import sys
 import time
 from contextlib import ExitStack
@@ -582,7 +583,9 @@ def run_experiment(opts: RunOptions) -> int:
               'emulated softarm_bringup runs on a domain of its own and prints the line to paste',
               file=sys.stderr)
     context = Context()
-    # Python's own SIGINT handling (KeyboardInterrupt) lets us stop cleanly and keep the bag.
+    # Python's own SIGINT handling (KeyboardInterrupt) lets us stop cleanly and keep the bag;
+    # installed whatever this process inherited (a shell starts background jobs with SIGINT ignored)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     rclpy.init(context=context, domain_id=net.domain_id, signal_handler_options=SignalHandlerOptions.NO)
     interrupted = False
     error = None
