@@ -127,7 +127,7 @@ def run_fault(session, name: str, args, log_root: Path) -> dict:
             rig.wait_for(result.done, wait, 'the goal\'s result')
             res = result.result().result
             row['goal'] = {'success': bool(res.success), 'message': res.message,
-                           'ended_after_s': round(ended[0] - t0, 3)}
+                           'ended_after_s': round((ended[0] if ended else time.monotonic()) - t0, 3)}
         except TimeoutError:
             row['goal'] = {'success': False, 'message': f'no result within {wait:.0f} s (its server is gone)'}
         probs = rig.problems_since(t0)
