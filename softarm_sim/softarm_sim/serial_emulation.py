@@ -135,22 +135,6 @@ class PacedSerialServer:
     def __exit__(self, *exc) -> None:
         self.stop()
 
-    def serve(self, banner: str) -> int:
-        """Serve until SIGINT or SIGTERM (an executable's ``main``); print ``banner`` (``{url}``
-        filled in) once serving, as the line a parent process waits for. Returns 0."""
-        done = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: done.set())
-        self.start()
-        print(banner.format(url=self.url), flush=True)
-        try:
-            while not done.wait(0.2):
-                pass
-        except KeyboardInterrupt:
-            pass
-        finally:
-            self.stop()
-        return 0
-
     # -- the serving loop -------------------------------------------------------------------
     def _run(self) -> None:
         if self.mode == 'pty':
