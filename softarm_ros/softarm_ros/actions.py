@@ -36,10 +36,13 @@ import threading
 import traceback
 
 from rclpy import action
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
 __all__ = ['ActionClient', 'ActionServer', 'end_goal', 'echo_topics']
+
+InvalidHandle = _rclpy.InvalidHandle
 
 
 def echo_topics(action_name: str) -> tuple[str, str]:
@@ -85,12 +88,27 @@ class ActionServer(action.ActionServer):
         goal_topic, result_topic = echo_topics(action_name)
         self._goal_pub = node.create_publisher(action_type.Goal, goal_topic, ECHO_QOS)
         self._result_pub = node.create_publisher(action_type.Result, result_topic, ECHO_QOS)
+        self._echo_destroyed = False
 
     def _echo(self, goal_handle) -> None:
         self._goal_pub.publish(goal_handle.request)
         fut = self._result_futures.get(bytes(goal_handle.goal_id.uuid))
-        if fut is not None:
-            fut.add_done_callback(lambda f: self._result_pub.publish(f.result().result))
+        if fut is None:
+            return
+        # published where the result is set (rclpy's path and ours both set this future): a done
+        # callback would be scheduled on the executor, which may have shut down by then
+        set_result = fut.set_result
+
+        def set_and_publish(response) -> None:
+            set_result(response)
+            if self._echo_destroyed:          # (a goal ended by the server's destruction)
+                return
+            try:
+                self._result_pub.publish(response.result)
+            except InvalidHandle:             # the node destroyed its publishers first
+                pass
+
+        fut.set_result = set_and_publish
 
     def notify_execute(self, goal_handle, execute_callback):
         self._echo(goal_handle)
@@ -145,6 +163,7 @@ class ActionServer(action.ActionServer):
 
 
     def destroy(self) -> None:
+        self._echo_destroyed = True
         super().destroy()
         self._node.destroy_publisher(self._goal_pub)
         self._node.destroy_publisher(self._result_pub)
