@@ -13,11 +13,6 @@ README_MAX_BYTES = 6 * 1024
 
 #: pages linked from README and docs/index.md that are written alongside; a page here may be
 #: missing. Remove each entry once its page is in the tree.
-PAGES_IN_PROGRESS = {
-    'docs/simulation.md', 'docs/positioning.md', 'docs/pipe_insertion.md',
-    'docs/visualization.md', 'docs/latency.md', 'docs/faults.md',
-}
-
 LINK = re.compile(r'!?\[[^\]]*\]\(([^)\s]+)(?:\s+"[^"]*")?\)')
 ISSUE = re.compile(r'\bissues? ?#?\d+|(?<![\w/])#\d+\b', re.IGNORECASE)
 
@@ -43,8 +38,7 @@ def test_every_relative_link_resolves(page):
         if not _relative(target):
             continue
         path = (page.parent / target.split('#', 1)[0]).resolve()
-        rel = path.relative_to(ROOT).as_posix() if path.is_relative_to(ROOT) else str(path)
-        if not path.exists() and rel not in PAGES_IN_PROGRESS:
+        if not path.exists():
             missing.append(target)
     assert not missing, f'{page.relative_to(ROOT)} links to files that do not exist: {missing}'
 
