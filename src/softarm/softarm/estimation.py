@@ -86,9 +86,8 @@ def to_sagittal(points_base: ArrayLike, gamma: ArrayLike) -> np.ndarray:
     p = np.asarray(points_base, dtype=float)
     if p.shape[-1:] != (3,):
         raise ValueError(f'to_sagittal: points must have shape (..., 3), got {p.shape}')
-    g = np.asarray(gamma, dtype=float)
-    c, s = np.cos(g), np.sin(g)
-    out = np.empty(np.broadcast(p[..., 0], g).shape + (2,))
+    c, s = _cos_sin(gamma)
+    out = np.empty(np.broadcast(p[..., 0], c).shape + (2,))
     out[..., 0] = c * p[..., 0] + s * p[..., 1]
     out[..., 1] = -p[..., 2]
     return out
@@ -107,8 +106,18 @@ def out_of_plane(points_base: ArrayLike, gamma: ArrayLike) -> np.ndarray:
     p = np.asarray(points_base, dtype=float)
     if p.shape[-1:] != (3,):
         raise ValueError(f'out_of_plane: points must have shape (..., 3), got {p.shape}')
+    c, s = _cos_sin(gamma)
+    return -s * p[..., 0] + c * p[..., 1]
+
+
+def _cos_sin(gamma: ArrayLike):
+    # a scalar angle (the estimator's every frame) through math: numpy's ufuncs on a 0-d array
+    # cost more than the rotation itself
+    if np.ndim(gamma) == 0:
+        g = float(gamma)
+        return math.cos(g), math.sin(g)
     g = np.asarray(gamma, dtype=float)
-    return -np.sin(g) * p[..., 0] + np.cos(g) * p[..., 1]
+    return np.cos(g), np.sin(g)
 
 
 def _check_max_lengths(max_lengths: Optional[ArrayLike], n: int) -> Optional[np.ndarray]:
@@ -299,6 +308,9 @@ def estimate_from_base(points_base: ArrayLike, gamma: float, theta0: float = THE
     p = np.asarray(points_base, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
         raise InvKinError(None, f'expected (N, 3) points in arm_base, got shape {p.shape}')
-    planar = to_sagittal(p, gamma)
+    # to_sagittal's and out_of_plane's rotation as one product: (x_sag, y_sag, -z) of each point
+    c, s = math.cos(gamma), math.sin(gamma)
+    q = p @ np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, -1.0)))
+    planar = q[:, ::2]
     k, ln, th = single_seg_inv_kin(planar, theta0, max_lengths, passive_lengths)
-    return SagittalEstimate(k, ln, th, out_of_plane(p, gamma), planar)
+    return SagittalEstimate(k, ln, th, q[:, 1], planar)

@@ -129,6 +129,16 @@ def test_to_sagittal_inverse(gamma, p):
     np.testing.assert_allclose(to_sagittal(planar_to_base(s, gamma), gamma), s, atol=1e-15)
 
 
+@given(pcc_arms(max_n=4), st.floats(-4.0, 4.0), st.floats(0.0, 2e-3))
+def test_one_frame_s_rotation_is_to_sagittal_and_out_of_plane(arm, gamma, twist):
+    """estimate_from_base rotates a frame in one product: the same points as the general functions."""
+    kappa, L, theta0 = arm
+    p = endpoints_3d(kappa, L, gamma, theta0) + twist * np.array([-math.sin(gamma), math.cos(gamma), 0.0])
+    est = estimate_from_base(p, gamma, theta0)
+    np.testing.assert_allclose(est.planar, to_sagittal(p, gamma), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(est.out_of_plane, out_of_plane(p, gamma), rtol=0, atol=1e-15)
+
+
 @given(st.floats(-math.pi, math.pi), st.floats(0.05, 1.0), st.floats(1.0, 15.0))
 def test_twist_is_reported(gamma, twist, kappa):
     """A segment whose bending plane is twisted out of the sagittal plane (eq. 20 with
