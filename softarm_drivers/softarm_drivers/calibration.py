@@ -15,13 +15,14 @@ import numpy as np
 import yaml
 
 from softarm.actuation import guard_displacement
+from softarm.arm import ArmSpec
 from softarm.protocols.jrk import TARGET_MAX
 
 
-#: m, the stroke when neither the file nor the caller gives one (paper Sec. 4).
-DEFAULT_STROKE = 0.0762
-#: m, the drive cylinder bore when the file gives none (paper Sec. 4).
-DEFAULT_BORE = 0.0635
+#: m, the stroke when neither the file nor the caller gives one: the arm's (``ArmSpec``).
+DEFAULT_STROKE = ArmSpec.default().cylinder_stroke
+#: m, the drive cylinder bore when the file gives none: the arm's.
+DEFAULT_BORE = ArmSpec.default().cylinder_bore
 #: m, the largest stroke or bore taken as plausible (a value in mm would be 76.2).
 LENGTH_MAX = 1.0
 #: The keys a calibration file may have (``config/jrk_calibration.yaml``).

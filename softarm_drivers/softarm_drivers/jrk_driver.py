@@ -50,6 +50,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from softarm_msgs.msg import CylinderCommand, CylinderState
 
+from softarm.arm import ACTUATOR_SPEED      # the default max_rate: no faster than the piston follows
 from softarm.protocols import jrk
 from softarm_drivers.calibration import DEFAULT_STROKE, Calibration, CalibrationError, default_max_volume
 from softarm_drivers.jrk_bus import BusConfig, JrkBusWorker, PortConfig
@@ -62,8 +63,6 @@ from softarm_ros.safety import StopLatch, serve_stop
 
 N_CYLINDERS = 16
 NODE_NAME = 'jrk_driver'
-#: m/s, the linear actuators' no-load speed (paper Sec. 4, Pololu 2319): the default ``max_rate``.
-ACTUATOR_SPEED = 0.043
 #: s, the default ``jrk_serial_timeout``: ~100 bus cycles, far beyond a loaded host's pauses.
 SERIAL_TIMEOUT_DEFAULT = 0.5
 #: ``stroke`` parameter value meaning "the calibration file's ``stroke:`` (else its default)".

@@ -25,13 +25,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from softarm.arm import ACTUATOR_SPEED, ACTUATOR_STROKE   # noqa: F401 - re-exported for the models
+
 __all__ = ['JrkLoop', 'NUMPY', 'MATH', 'casadi_ops', 'ACTUATOR_SPEED', 'ACTUATOR_STROKE']
 
-#: Linear actuator no-load speed (paper Sec. 4, ``paper_facts.yaml`` drive_cylinder), m/s.
-ACTUATOR_SPEED = 0.043
-#: Linear actuator stroke (paper Sec. 4), m: the Jrk's feedback span. The air cylinder it pushes
-#: has its own, shorter stroke (``ArmSpec.cylinder_stroke``).
-ACTUATOR_STROKE = 0.100
 
 #: numpy arrays (minimum/maximum: NaN never reaches the loop, targets are validated)
 NUMPY = SimpleNamespace(fmin=np.minimum, fmax=np.maximum, exp=np.exp, abs=np.abs, where=np.where)

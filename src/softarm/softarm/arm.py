@@ -30,10 +30,16 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ['ArmSpec', 'ArmSpecError', 'CHANNELS_PER_SEGMENT']
+__all__ = ['ArmSpec', 'ArmSpecError', 'CHANNELS_PER_SEGMENT', 'ACTUATOR_SPEED', 'ACTUATOR_STROKE']
 
 #: Fluidic channels per segment (Sec. 3.1: four, spaced at 90 degrees).
 CHANNELS_PER_SEGMENT = 4
+#: Linear actuator (Pololu 2319) pushing each drive cylinder: no-load speed, m/s (paper Sec. 4,
+#: ``paper_facts.yaml`` drive_cylinder); the driver's rate limit and the simulated Jrk loop.
+ACTUATOR_SPEED = 0.043
+#: That actuator's stroke, m: the Jrk's feedback span. The air cylinder it pushes has its own,
+#: shorter stroke (:attr:`ArmSpec.cylinder_stroke`).
+ACTUATOR_STROKE = 0.100
 
 _PER_SEGMENT = ('lengths', 'passive_lengths', 'masses', 'outer_diameters', 'kappa_min',
                 'kappa_max', 'channel_max_volume')
