@@ -16,7 +16,7 @@ the response). The goal is one bus cycle: the cycle period while commanding all 
 ``/diagnostics`` over a commanding window, and each percentile is reported as a ratio to it.
 
 Writes ``bench/results/stop_latency.json``. Run: ``scripts/run.sh python bench/bench_stop.py
-[--stops 200]`` (under ``flock /tmp/softarm_heavy.lock`` on a shared machine).
+[--stops 200]``.
 """
 from __future__ import annotations
 
