@@ -70,30 +70,6 @@ class Session:
         self.context.try_shutdown()
 
 
-class _ControllerTakesStates:
-    """True once two successive controller reports on ``/diagnostics`` (1/s) show more
-    ``arm/state`` accepted and none refused, at level OK."""
-
-    def __init__(self, rig) -> None:
-        self.rig = rig
-        self.last = self._counts()
-
-    def _counts(self) -> tuple[int, int] | None:
-        report = self.rig.diag_last.get('configuration_controller: control')
-        try:
-            return int(report[2]['stamps_accepted']), int(report[2]['stamps_refused'])
-        except (TypeError, KeyError, ValueError):
-            return None
-
-    def __call__(self) -> bool:
-        now = self._counts()
-        if now is None or now == self.last:
-            return False
-        last, self.last = self.last, now
-        level = self.rig.diag_last['configuration_controller: control'][0]
-        return last is not None and level == 0 and now[0] > last[0] and now[1] == last[1]
-
-
 def run_fault(session, name: str, args, log_root: Path) -> dict:
     from softarm_sim.rig import Rig, RigConfig
 
@@ -146,7 +122,7 @@ def run_fault(session, name: str, args, log_root: Path) -> dict:
             rig.wait_for(lambda: rig.state_rate(0.5) > 0.5 * args.mocap_rate, 30.0, 'arm/state again')
             # a restarted node is discovered by this client before the controller sees it: the
             # goal waits for a controller report (1/s) with more states accepted and none refused
-            rig.wait_for(_ControllerTakesStates(rig), 30.0, 'the controller taking arm/state')
+            rig.wait_controller_takes_states(30.0)
             h2 = rig.send_shape(*STRAIGHT)
             r2 = rig.result(h2, GOAL_TIMEOUT)
             row['recovered'] = bool(r2.success)

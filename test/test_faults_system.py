@@ -129,4 +129,5 @@ def test_a_killed_estimator_stops_the_loop_and_a_restarted_one_resumes_it(rig):
     assert watched['largest_target_step_units'] <= 1, watched     # holding
     rig.start_process('state_estimator')
     rig.wait_for(lambda: rig.state_rate(0.5) > 0.5 * rig.config.mocap_rate, 30.0, 'arm/state again')
+    rig.wait_controller_takes_states(30.0)    # the controller discovers the new estimator later
     assert rig.result(rig.send_shape(*STRAIGHT), 60.0).success

@@ -315,6 +315,32 @@ class Rig:
                 out.append(f'--- {name}:\n' + p.read_text(errors='replace')[-n:])
         return '\n'.join(out)
 
+    def wait_controller_takes_states(self, timeout: float) -> float:
+        """Wait for two successive controller reports on ``/diagnostics`` (1/s) with more
+        ``arm/state`` accepted and none refused, at level OK: a restarted node is discovered by
+        this client before the controller sees it, and a goal sent earlier is refused."""
+        name = 'configuration_controller: control'
+        last: list = [None]
+
+        def counts():
+            report = self.diag_last.get(name)
+            try:
+                return int(report[2]['stamps_accepted']), int(report[2]['stamps_refused'])
+            except (TypeError, KeyError, ValueError):
+                return None
+
+        last[0] = counts()
+
+        def takes() -> bool:
+            now = counts()
+            if now is None or now == last[0]:
+                return False
+            before, last[0] = last[0], now
+            return (before is not None and self.diag_last[name][0] == 0
+                    and now[0] > before[0] and now[1] == before[1])
+
+        return self.wait_for(takes, timeout, 'the controller taking arm/state')
+
     def state_rate(self, window: float) -> float:
         """``arm/state`` messages per second over the last ``window`` s."""
         t = time.monotonic()

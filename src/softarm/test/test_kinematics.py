@@ -317,7 +317,11 @@ def test_backbone(cfg, pps):
     n = len(k)
     assert b.shape == (1 + n * pps, 3)
     np.testing.assert_allclose(b[0], [0, 0, THETA0_HANGING])
-    np.testing.assert_allclose(b[pps::pps, :2], planar_endpoints(k, L, passive_lengths=P), atol=1e-15)
+    # the two evaluate the tangent angles in different orders: an angle's rounding (one ulp near
+    # θ₀ = 3π/2 is 8.9e-16 rad) moves a point by up to that times the arm's length
+    ulp = np.spacing(abs(THETA0_HANGING) + np.sum(np.abs(k) * L))
+    np.testing.assert_allclose(b[pps::pps, :2], planar_endpoints(k, L, passive_lengths=P), rtol=0,
+                               atol=8 * ulp * np.sum(L + P))
     # consecutive samples are at most one arc step apart (chord <= arc)
     steps = np.linalg.norm(np.diff(b[:, :2], axis=0), axis=1)
     allowed = np.repeat((L + P) / pps, pps)
