@@ -70,7 +70,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import table, write_result  # noqa: E402
+from common import stop_process_groups, table, write_result  # noqa: E402
 
 WARMUP = 4.0        # s after the first command before measuring (goal running, caches warm)
 POLL = 0.01         # s between takes of the polled readers (depth 2000: 5.5 s at 360 Hz)
@@ -385,15 +385,7 @@ def run_one(mode: str, rate: float, duration: float, log_dir: Path) -> dict:
         dead = [n for n, p in procs.items() if p.poll() is not None]
     finally:
         stop.set()
-        for p in procs.values():
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5)
+        stop_process_groups(procs.values())
         th.join(1)
         sniff.close()
         ex.shutdown()

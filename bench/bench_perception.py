@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import table, write_result  # noqa: E402
+from common import stop_process_groups, table, write_result  # noqa: E402
 
 WARMUP = 3.0       # s after the first arm/state before measuring
 NODES = ('mocap_endpoints', 'state_estimator')   # per-thread CPU of these
@@ -256,15 +256,7 @@ def run_rate(rate: float, duration: float, log_dir: Path, rt_priority: int = 0) 
         missed1 = int(diag.get('mocap_endpoints', {}).get('frames_missed', 0))
     finally:
         stop.set()
-        for p in procs.values():
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5)
+        stop_process_groups(procs.values())
         th.join(1)
         sniff.close()
         ex.shutdown()

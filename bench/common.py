@@ -8,6 +8,8 @@ from __future__ import annotations
 import json
 import os
 import platform
+import signal
+import subprocess
 import time
 from pathlib import Path
 from typing import Any
@@ -27,6 +29,21 @@ def machine() -> dict[str, Any]:
         pass
     return {'cpu': cpu, 'cores': os.cpu_count(), 'python': platform.python_version(),
             'platform': platform.platform()}
+
+
+def stop_process_groups(procs, timeout: float = 5.0) -> None:
+    """SIGINT each still-running process's group (each started with ``start_new_session``),
+    wait, SIGKILL what has not ended within ``timeout`` s."""
+    procs = list(procs)
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout)
 
 
 def write_result(name: str, data: dict[str, Any]) -> Path:
